@@ -1,0 +1,86 @@
+cmake_minimum_required(VERSION 3.25)
+project(ekfslam VERSION 0.1.0 LANGUAGES CXX)
+
+# Release by default: the filter's cost figures only mean something optimised.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(EKFSLAM_WERROR "Treat warnings as errors (CI turns this on)" OFF)
+option(EKFSLAM_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(EKFSLAM_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(EKFSLAM_BUILD_BENCH "Build the Google Benchmark suites" ON)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(fmt REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+
+add_library(ekfslam_warnings INTERFACE)
+target_compile_options(ekfslam_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
+  -Wnon-virtual-dtor -Wold-style-cast -Wcast-align -Woverloaded-virtual -Wconversion
+  -Wno-sign-conversion -Wdouble-promotion -Wformat=2 -Wimplicit-fallthrough)
+if(EKFSLAM_WERROR)
+  target_compile_options(ekfslam_warnings INTERFACE -Werror)
+endif()
+if(EKFSLAM_SANITIZE)
+  target_compile_options(ekfslam_warnings INTERFACE -fsanitize=address,undefined
+    -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  target_link_options(ekfslam_warnings INTERFACE -fsanitize=address,undefined)
+endif()
+
+# Where tests and benchmarks find ../shared/datasets; EKFSLAM_DATASETS in the
+# environment overrides it at run time.
+set(EKFSLAM_DATASETS_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/datasets" CACHE PATH
+  "Folder with the shared real data sets")
+
+# One library: every module under src/ekfslam/<module>/, tests kept beside
+# each module in <module>/tests/.
+file(GLOB_RECURSE EKFSLAM_LIBRARY_SOURCES CONFIGURE_DEPENDS src/ekfslam/*.cpp)
+list(FILTER EKFSLAM_LIBRARY_SOURCES EXCLUDE REGEX "/tests/")
+add_library(ekfslam STATIC ${EKFSLAM_LIBRARY_SOURCES})
+target_include_directories(ekfslam PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(ekfslam PUBLIC Eigen3::Eigen fmt::fmt nlohmann_json::nlohmann_json
+  PRIVATE ekfslam_warnings)
+target_compile_definitions(ekfslam PUBLIC EKFSLAM_DATASETS_DIR="${EKFSLAM_DATASETS_DIR}")
+
+add_executable(ekfslam_cli apps/ekfslam/main.cpp)
+file(GLOB EKFSLAM_APP_SOURCES CONFIGURE_DEPENDS apps/ekfslam/*.cpp)
+target_sources(ekfslam_cli PRIVATE ${EKFSLAM_APP_SOURCES})
+set_target_properties(ekfslam_cli PROPERTIES OUTPUT_NAME ekfslam)
+target_link_libraries(ekfslam_cli PRIVATE ekfslam CLI11::CLI11 ekfslam_warnings)
+
+if(EKFSLAM_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  file(GLOB EKFSLAM_MODULE_DIRS LIST_DIRECTORIES true src/ekfslam/*)
+  foreach(module_dir ${EKFSLAM_MODULE_DIRS})
+    if(IS_DIRECTORY ${module_dir}/tests)
+      get_filename_component(module ${module_dir} NAME)
+      file(GLOB module_tests CONFIGURE_DEPENDS ${module_dir}/tests/*.cpp)
+      if(module_tests)
+        add_executable(test_${module} ${module_tests})
+        target_link_libraries(test_${module} PRIVATE ekfslam GTest::gtest GTest::gtest_main
+          ekfslam_warnings)
+        gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60
+          PROPERTIES ENVIRONMENT "EKFSLAM_BINARY=$<TARGET_FILE:ekfslam_cli>")
+      endif()
+    endif()
+  endforeach()
+endif()
+
+if(EKFSLAM_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  file(GLOB EKFSLAM_BENCH_SOURCES CONFIGURE_DEPENDS bench/bench_*.cpp)
+  foreach(bench_source ${EKFSLAM_BENCH_SOURCES})
+    get_filename_component(bench_name ${bench_source} NAME_WE)
+    add_executable(${bench_name} ${bench_source})
+    target_link_libraries(${bench_name} PRIVATE ekfslam benchmark::benchmark ekfslam_warnings)
+  endforeach()
+endif()

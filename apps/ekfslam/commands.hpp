@@ -1,0 +1,11 @@
+#pragma once
+// Each subcommand of the `ekfslam` program registers itself here. Commands are thin:
+// parse, load, call the library, write.
+
+#include <CLI/CLI.hpp>
+
+namespace ekfslam::app {
+
+void register_sim2d_command(CLI::App& app);
+
+}  // namespace ekfslam::app

@@ -1,0 +1,21 @@
+// The `ekfslam` command-line program: one subcommand per pipeline, simulator and tool.
+
+#include <exception>
+#include <iostream>
+
+#include "commands.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"ekfslam: landmark-based EKF-SLAM with vision"};
+  app.require_subcommand(1);
+  ekfslam::app::register_sim2d_command(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const std::exception& e) {
+    std::cerr << "ekfslam: error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
