@@ -59,19 +59,25 @@ if(EKFSLAM_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
   include(GoogleTest)
-  file(GLOB EKFSLAM_MODULE_DIRS LIST_DIRECTORIES true src/ekfslam/*)
-  foreach(module_dir ${EKFSLAM_MODULE_DIRS})
-    if(IS_DIRECTORY ${module_dir}/tests)
-      get_filename_component(module ${module_dir} NAME)
-      file(GLOB module_tests CONFIGURE_DEPENDS ${module_dir}/tests/*.cpp)
-      if(module_tests)
-        add_executable(test_${module} ${module_tests})
-        target_link_libraries(test_${module} PRIVATE ekfslam GTest::gtest GTest::gtest_main
-          ekfslam_warnings)
-        gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60
-          PROPERTIES ENVIRONMENT "EKFSLAM_BINARY=$<TARGET_FILE:ekfslam_cli>")
-      endif()
-    endif()
+  # One test binary per folder of tests: src/ekfslam/core/tests -> test_core,
+  # src/ekfslam/pipelines/range_bearing/tests -> test_pipelines_range_bearing.
+  file(GLOB_RECURSE EKFSLAM_TEST_SOURCES CONFIGURE_DEPENDS src/ekfslam/*/tests/*.cpp)
+  set(EKFSLAM_TEST_DIRS "")
+  foreach(test_source ${EKFSLAM_TEST_SOURCES})
+    get_filename_component(test_dir ${test_source} DIRECTORY)
+    list(APPEND EKFSLAM_TEST_DIRS ${test_dir})
+  endforeach()
+  list(REMOVE_DUPLICATES EKFSLAM_TEST_DIRS)
+  foreach(test_dir ${EKFSLAM_TEST_DIRS})
+    get_filename_component(module_dir ${test_dir} DIRECTORY)
+    file(RELATIVE_PATH module_path ${CMAKE_CURRENT_SOURCE_DIR}/src/ekfslam ${module_dir})
+    string(REPLACE "/" "_" module ${module_path})
+    file(GLOB module_tests CONFIGURE_DEPENDS ${test_dir}/*.cpp)
+    add_executable(test_${module} ${module_tests})
+    target_link_libraries(test_${module} PRIVATE ekfslam GTest::gtest GTest::gtest_main
+      ekfslam_warnings)
+    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60
+      PROPERTIES ENVIRONMENT "EKFSLAM_BINARY=$<TARGET_FILE:ekfslam_cli>")
   endforeach()
 endif()
 
