@@ -23,22 +23,21 @@ ArcCoefficients arc_coefficients(double alpha) {
     // A' = sum (-1)^n 2n a^(2n-1) / (2n+1)!   B' = sum (-1)^n (2n+1) a^(2n) / (2n+2)!
     // Ten terms: the first dropped one is below 1e-25 for |a| < 0.5.
     k = ArcCoefficients{0.0, 0.0, 0.0, 0.0};
-    double power = 1.0;        // a^(2n)
-    double factorial = 1.0;    // (2n+1)!
+    double power = 1.0;           // a^(2n)
+    double previous_power = 0.0;  // a^(2n-2), for A' (whose n = 0 term is zero)
+    double factorial = 1.0;       // (2n+1)!
     double sign = 1.0;
     for (int n = 0; n < 10; ++n) {
       const double two_n = 2.0 * n;
       k.A += sign * power / factorial;
       k.B += sign * power * alpha / (factorial * (two_n + 2.0));
-      if (n > 0) k.dA += sign * two_n * power / (alpha * factorial);
+      k.dA += sign * two_n * previous_power * alpha / factorial;
       k.dB += sign * (two_n + 1.0) * power / (factorial * (two_n + 2.0));
+      previous_power = power;
       power *= alpha * alpha;
       factorial *= (two_n + 2.0) * (two_n + 3.0);
       sign = -sign;
     }
-    // dA's n-th term written as power/alpha would divide by zero at alpha = 0; there
-    // the sum is exactly 0, which the loop reproduces only if alpha != 0.
-    if (alpha == 0.0) k.dA = 0.0;
     return k;
   }
   const double sine = std::sin(alpha);
