@@ -61,7 +61,8 @@ if(EKFSLAM_BUILD_TESTS)
   include(GoogleTest)
   # One test binary per folder of tests: src/ekfslam/core/tests -> test_core,
   # src/ekfslam/pipelines/range_bearing/tests -> test_pipelines_range_bearing.
-  file(GLOB_RECURSE EKFSLAM_TEST_SOURCES CONFIGURE_DEPENDS src/ekfslam/*/tests/*.cpp)
+  file(GLOB_RECURSE EKFSLAM_TEST_SOURCES CONFIGURE_DEPENDS src/ekfslam/*.cpp)
+  list(FILTER EKFSLAM_TEST_SOURCES INCLUDE REGEX "/tests/[^/]+\\.cpp$")
   set(EKFSLAM_TEST_DIRS "")
   foreach(test_source ${EKFSLAM_TEST_SOURCES})
     get_filename_component(test_dir ${test_source} DIRECTORY)
