@@ -13,24 +13,6 @@ using Eigen::Index;
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
 
-namespace {
-
-// P += A B^T, column by column: for the low rank m of an update (A, B are n x m) this
-// is a single streaming pass over P, about twice as fast as a general GEMM, whose
-// panel packing does not pay for an inner dimension of 2 or 3.
-template <typename Derived>
-void add_low_rank_product(Eigen::MatrixBase<Derived>& P, const MatrixXd& A, const MatrixXd& B) {
-  const Index n = P.rows();
-  const Index m = A.cols();
-  for (Index j = 0; j < P.cols(); ++j) {
-    double* column = &P.derived().coeffRef(0, j);
-    for (Index k = 0; k < m; ++k) {
-      Eigen::Map<Eigen::VectorXd>(column, n) += B(j, k) * A.col(k);
-    }
-  }
-}
-
-}  // namespace
 
 LinearizedObservation stack_observations(const std::vector<LinearizedObservation>& observations) {
   Index total = 0;
@@ -71,6 +53,52 @@ void EkfSlam::reserve(Index capacity) {
   cov_storage_.swap(cov);
 }
 
+MatrixXd EkfSlam::covariance() const {
+  return cov_storage_.topLeftCorner(size_, size_).selfadjointView<Eigen::Lower>();
+}
+
+MatrixXd EkfSlam::covariance_block(Index r, Index c, Index rows, Index cols) const {
+  if (r < 0 || c < 0 || rows < 0 || cols < 0 || r + rows > size_ || c + cols > size_) {
+    throw std::out_of_range(fmt::format(
+        "EkfSlam::covariance_block: {}x{} block at ({}, {}) outside the {}-dim state", rows, cols,
+        r, c, size_));
+  }
+  if (r >= c + cols) return cov_storage_.block(r, c, rows, cols);              // below the diagonal
+  if (c >= r + rows) return cov_storage_.block(c, r, cols, rows).transpose();  // above it
+  MatrixXd block(rows, cols);  // straddles the diagonal: entry by entry
+  for (Index j = 0; j < cols; ++j) {
+    for (Index i = 0; i < rows; ++i) {
+      const Index gi = r + i, gj = c + j;
+      block(i, j) = gi >= gj ? cov_storage_(gi, gj) : cov_storage_(gj, gi);
+    }
+  }
+  return block;
+}
+
+MatrixXd EkfSlam::covariance_columns(Index c, Index cols) const {
+  if (c < 0 || cols < 0 || c + cols > size_) {
+    throw std::out_of_range(fmt::format(
+        "EkfSlam::covariance_columns: columns [{}, {}) outside the {}-dim state", c, c + cols, size_));
+  }
+  MatrixXd columns(size_, cols);
+  // Rows above the block live in the lower triangle as a row block (strided, but only
+  // cols x c entries); rows from c down are contiguous columns.
+  columns.topRows(c) = cov_storage_.block(c, 0, cols, c).transpose();
+  columns.middleRows(c, cols) = covariance_block(c, c, cols, cols);
+  const Index below = size_ - c - cols;
+  columns.bottomRows(below) = cov_storage_.block(c + cols, c, below, cols);
+  return columns;
+}
+
+void EkfSlam::rank_update(const MatrixXd& A, double sign) {
+  cov_storage_.topLeftCorner(size_, size_).selfadjointView<Eigen::Lower>().rankUpdate(A, sign);
+}
+
+void EkfSlam::symmetric_rank_update(const MatrixXd& A, const MatrixXd& B, double sign) {
+  auto P = cov_storage_.topLeftCorner(size_, size_).selfadjointView<Eigen::Lower>();
+  for (Index k = 0; k < A.cols(); ++k) P.rankUpdate(A.col(k), B.col(k), sign);
+}
+
 void EkfSlam::set_platform(const VectorXd& mean, const MatrixXd& covariance) {
   const Index p = platform_dim_;
   if (mean.size() != p || covariance.rows() != p || covariance.cols() != p) {
@@ -79,10 +107,8 @@ void EkfSlam::set_platform(const VectorXd& mean, const MatrixXd& covariance) {
         p, mean.size(), covariance.rows(), covariance.cols()));
   }
   mean_storage_.head(p) = mean;
-  auto P_all = P();
-  P_all.topLeftCorner(p, p) = 0.5 * (covariance + covariance.transpose());
-  P_all.block(0, p, p, size_ - p).setZero();
-  P_all.block(p, 0, size_ - p, p).setZero();
+  cov_storage_.topLeftCorner(p, p) = 0.5 * (covariance + covariance.transpose());
+  cov_storage_.block(p, 0, size_ - p, p).setZero();
 }
 
 const LandmarkSlot& EkfSlam::landmark(LandmarkId id) const {
@@ -112,17 +138,16 @@ void EkfSlam::predict(const VectorXd& new_platform_mean, const MatrixXd& F, cons
                     p, new_platform_mean.size(), F.rows(), F.cols(), Q.rows(), Q.cols()));
   }
   mean_storage_.head(p) = new_platform_mean;
-  auto P_all = P();
-  const MatrixXd P_pp = P_all.topLeftCorner(p, p);
-  MatrixXd P_pp_new = F * P_pp * F.transpose() + Q;
-  P_all.topLeftCorner(p, p) = 0.5 * (P_pp_new + P_pp_new.transpose());
+  const MatrixXd P_pp = covariance_block(0, 0, p, p);
+  const MatrixXd P_pp_new = F * P_pp * F.transpose() + Q;
+  cov_storage_.topLeftCorner(p, p) = 0.5 * (P_pp_new + P_pp_new.transpose());
   const Index rest = size_ - p;
   if (rest > 0) {
-    // Landmark-platform cross-covariance: a contiguous column block, then mirrored.
-    auto P_lp = P_all.block(p, 0, rest, p);
+    // The landmark-platform cross-covariance is a contiguous column block of the
+    // lower triangle: the only O(n) work of a prediction.
+    auto P_lp = cov_storage_.block(p, 0, rest, p);
     const MatrixXd P_lp_new = P_lp * F.transpose();
     P_lp = P_lp_new;
-    P_all.block(0, p, p, rest) = P_lp_new.transpose();
   }
 }
 
@@ -156,7 +181,7 @@ const LandmarkSlot& EkfSlam::add_landmark(LandmarkId id, const VectorXd& mean,
   MatrixXd P_xy = MatrixXd::Zero(n, d);
   for (const auto& b : G_x) {
     P_xy.middleCols(b.row, b.J.rows()).noalias() +=
-        cov_storage_.block(0, b.col, n, b.J.cols()) * b.J.transpose();
+        covariance_columns(b.col, b.J.cols()) * b.J.transpose();
   }
   MatrixXd P_yy = G_z * R * G_z.transpose();
   for (const auto& b : G_x) {
@@ -164,8 +189,7 @@ const LandmarkSlot& EkfSlam::add_landmark(LandmarkId id, const VectorXd& mean,
   }
   if (n + d > mean_storage_.size()) reserve(std::max<Index>(2 * mean_storage_.size(), n + d));
   mean_storage_.segment(n, d) = mean;
-  cov_storage_.block(0, n, n, d) = P_xy;
-  cov_storage_.block(n, 0, d, n) = P_xy.transpose();
+  cov_storage_.block(n, 0, d, n) = P_xy.transpose();  // the new rows of the lower triangle
   cov_storage_.block(n, n, d, d) = 0.5 * (P_yy + P_yy.transpose());
   size_ = n + d;
   index_of_id_.emplace(id, slots_.size());
@@ -189,14 +213,15 @@ void EkfSlam::remove_landmark(LandmarkId id) {
   const Index d = slots_[slot_index].dim;
   const Index tail = size_ - off - d;
   if (tail > 0) {
-    // Move the tail up and left; column by column, rows in increasing order, so the
-    // overlapping copies never read an entry already overwritten.
-    for (Index c = 0; c < size_; ++c) {
+    // Move the lower triangle's tail up and left; column by column, rows in increasing
+    // order, so the overlapping copies never read an entry already overwritten.
+    for (Index c = 0; c < off; ++c) {
       double* column = cov_storage_.col(c).data();
       std::copy(column + off + d, column + size_, column + off);
     }
     for (Index c = off; c < off + tail; ++c) {
-      cov_storage_.col(c).head(size_ - d) = cov_storage_.col(c + d).head(size_ - d);
+      const double* source = cov_storage_.col(c + d).data();
+      std::copy(source + c + d, source + size_, cov_storage_.col(c).data() + c);
     }
     for (Index i = off; i < off + tail; ++i) mean_storage_(i) = mean_storage_(i + d);
   }
@@ -221,7 +246,7 @@ MatrixXd EkfSlam::innovation_covariance(const LinearizedObservation& observation
   for (const auto& a : observation.H) {
     for (const auto& b : observation.H) {
       S.block(a.row, b.row, a.J.rows(), b.J.rows()).noalias() +=
-          a.J * cov_storage_.block(a.col, b.col, a.J.cols(), b.J.cols()) * b.J.transpose();
+          a.J * covariance_block(a.col, b.col, a.J.cols(), b.J.cols()) * b.J.transpose();
     }
   }
   return 0.5 * (S + S.transpose());
@@ -248,7 +273,7 @@ PreparedUpdate EkfSlam::prepare_update(LinearizedObservation observation) const 
   prepared.PHt = MatrixXd::Zero(n, m);
   for (const auto& b : observation.H) {
     prepared.PHt.middleCols(b.row, b.J.rows()).noalias() +=
-        cov_storage_.block(0, b.col, n, b.J.cols()) * b.J.transpose();
+        covariance_columns(b.col, b.J.cols()) * b.J.transpose();
   }
   prepared.S = observation.R;
   for (const auto& b : observation.H) {
@@ -271,23 +296,20 @@ void EkfSlam::apply_update(const PreparedUpdate& prepared, CovarianceUpdateForm 
   if (prepared.PHt.rows() != n) {
     throw std::invalid_argument("EkfSlam::apply_update: the state changed since prepare_update");
   }
-  auto P_all = P();
   // W = P H^T L^-T, so K = W L^-1 and K S K^T = W W^T.
   const MatrixXd W =
       prepared.S_llt.matrixL().solve(prepared.PHt.transpose()).transpose();
   const VectorXd whitened = prepared.S_llt.matrixL().solve(prepared.observation.innovation);
   mean_storage_.head(n).noalias() += W * whitened;
   if (form == CovarianceUpdateForm::kStandard) {
-    add_low_rank_product(P_all, -W, W);
+    rank_update(W, -1.0);
   } else {
     // Joseph form, expanded so it stays sparse: with K = P H^T S^-1,
     // (I-KH) P (I-KH)^T + K R K^T = P - K (PH^T)^T - (PH^T) K^T + K S K^T.
     const MatrixXd K =
         prepared.S_llt.matrixU().solve(W.transpose()).transpose();  // W L^-1 = PH^T S^-1
-    const MatrixXd KS = K * prepared.S;
-    add_low_rank_product(P_all, -K, prepared.PHt);
-    add_low_rank_product(P_all, -prepared.PHt, K);
-    add_low_rank_product(P_all, KS, K);
+    symmetric_rank_update(K, prepared.PHt, -1.0);
+    rank_update(K * prepared.S_llt.matrixL(), 1.0);  // K S K^T = (K L)(K L)^T
   }
 }
 
@@ -307,15 +329,5 @@ std::optional<double> EkfSlam::update_gated(LinearizedObservation observation,
   return prepared.mahalanobis_squared;
 }
 
-void EkfSlam::symmetrize() {
-  auto P_all = P();
-  for (Index c = 0; c < size_; ++c) {
-    for (Index r = c + 1; r < size_; ++r) {
-      const double avg = 0.5 * (P_all(r, c) + P_all(c, r));
-      P_all(r, c) = avg;
-      P_all(c, r) = avg;
-    }
-  }
-}
 
 }  // namespace ekfslam

@@ -13,7 +13,10 @@
 //                        observed landmarks), so no dense n x n product is formed;
 //                        the covariance correction is one rank-m update.
 // The covariance lives in a buffer with spare capacity so augmenting does not copy
-// the whole matrix each time.
+// the whole matrix each time, and only its lower triangle is kept up to date: the
+// O(n^2) correction then touches half the memory (it is bandwidth-bound), and the
+// prediction writes only the landmark-platform column block. Readers below assemble
+// symmetric blocks from the lower triangle.
 
 #include <Eigen/Core>
 #include <Eigen/Cholesky>
@@ -82,14 +85,13 @@ class EkfSlam {
   Eigen::Index dim() const { return size_; }
   std::size_t landmark_count() const { return slots_.size(); }
 
-  /// The whole mean and covariance (views: valid until the next augment or removal).
+  /// The whole mean (a view: valid until the next augment or removal).
   Eigen::VectorBlock<const Eigen::VectorXd> mean() const { return mean_storage_.head(size_); }
-  Eigen::Block<const Eigen::MatrixXd> covariance() const {
-    return cov_storage_.topLeftCorner(size_, size_);
-  }
+  /// The whole covariance, assembled symmetric (an O(n^2) copy: for output and tests).
+  Eigen::MatrixXd covariance() const;
   Eigen::VectorXd platform_mean() const { return mean_storage_.head(platform_dim_); }
   Eigen::MatrixXd platform_covariance() const {
-    return cov_storage_.topLeftCorner(platform_dim_, platform_dim_);
+    return covariance_block(0, 0, platform_dim_, platform_dim_);
   }
 
   bool has_landmark(LandmarkId id) const { return index_of_id_.contains(id); }
@@ -100,9 +102,9 @@ class EkfSlam {
   Eigen::MatrixXd landmark_covariance(LandmarkId id) const;
   /// Any covariance block between state ranges [r, r+rows) and [c, c+cols).
   Eigen::MatrixXd covariance_block(Eigen::Index r, Eigen::Index c, Eigen::Index rows,
-                                   Eigen::Index cols) const {
-    return cov_storage_.block(r, c, rows, cols);
-  }
+                                   Eigen::Index cols) const;
+  /// Full columns [c, c+cols) of the covariance (n x cols), O(n cols).
+  Eigen::MatrixXd covariance_columns(Eigen::Index c, Eigen::Index cols) const;
 
   /// Prediction of the platform: new mean f(x_p, u), F = df/dx_p and the process
   /// noise Q already mapped into platform coordinates (G Q_u G^T + Q_x).
@@ -149,14 +151,14 @@ class EkfSlam {
 
   /// Overwrites part of the mean (e.g. to wrap a heading); no covariance change.
   void set_mean_entry(Eigen::Index i, double value) { mean_storage_(i) = value; }
-  /// Replaces P by (P + P^T)/2; a full pass, for callers that want it periodically.
-  void symmetrize();
 
  private:
   void reserve(Eigen::Index capacity);
   void check_blocks(const std::vector<JacobianBlock>& blocks, Eigen::Index rows,
                     const char* what) const;
-  auto P() { return cov_storage_.topLeftCorner(size_, size_); }
+  // P += sign * A A^T, or P += sign * (A B^T + B A^T), on the lower triangle.
+  void rank_update(const Eigen::MatrixXd& A, double sign);
+  void symmetric_rank_update(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double sign);
 
   Eigen::Index platform_dim_;
   Eigen::Index size_;
