@@ -30,6 +30,9 @@ constexpr double kTitleFont = 16.0;
 constexpr double kPanelTitleFont = 14.0;
 constexpr double kLegendFont = 12.0;
 constexpr double kTickLength = 5.0;
+constexpr double kLegendPad = 8.0;
+constexpr double kLegendSwatch = 26.0;
+constexpr double kLegendRow = kLegendFont * 1.5;
 constexpr double kRangeMargin = 0.04;   // of the data span, each side
 constexpr double kDecimatePx = 0.5;     // polyline points closer than this are dropped
 constexpr double kCoordLimit = 1.0e5;   // px; coordinates are clamped to +-this
@@ -125,12 +128,20 @@ void put_attr(std::string& out, std::string_view name, std::string_view value) {
   out += '"';
 }
 
+// A paint with its opacity folded in: "#rrggbb", or "rgba(r,g,b,a)" when translucent.
+// ImageMagick's own SVG renderer (what `convert` uses without librsvg) ignores
+// fill-opacity / stroke-opacity / opacity but honours rgba(), which browsers and
+// librsvg read as well.
+std::string paint(const Color& color, double opacity) {
+  opacity = std::clamp(opacity, 0.0, 1.0);
+  if (!(opacity < 1.0)) return color.hex();
+  return fmt::format("rgba({},{},{},{:.3g})", color.r, color.g, color.b, opacity);
+}
+
 void put_stroke(std::string& out, const Color& color, const Style& style) {
-  put_attr(out, "stroke", color.hex());
+  put_attr(out, "stroke", paint(color, style.opacity));
   put_attr(out, "stroke-width", std::max(0.0, style.stroke_width));
   if (!style.dash.empty()) put_attr(out, "stroke-dasharray", style.dash);
-  const double opacity = std::clamp(style.opacity, 0.0, 1.0);
-  if (opacity < 1.0) put_attr(out, "stroke-opacity", opacity);
 }
 
 const char* anchor_name(Anchor anchor) {
@@ -158,6 +169,7 @@ void put_text(std::string& out, std::string_view cls, double x, double y, std::s
   put_attr(out, "font-size", font_size);
   put_attr(out, "font-family", kFontFamily);
   put_attr(out, "fill", color.hex());
+  out += " stroke=\"none\"";  // ImageMagick strokes text by default
   if (anchor != Anchor::kStart) put_attr(out, "text-anchor", anchor_name(anchor));
   if (bold) put_attr(out, "font-weight", "bold");
   out += '>';
@@ -218,16 +230,123 @@ struct Mapper {
   double px(double x) const { return left + (x - x0) * sx(); }
   double py_transformed(double ty) const { return top + height - (ty - y0) * sy(); }
   double py(double y) const { return py_transformed(transform_y(y, log_y)); }
-  // NaN coordinates when the point cannot be drawn; clamped to +-kCoordLimit otherwise.
+  // Pixels, or NaN coordinates when the point cannot be drawn.
   Eigen::Vector2d operator()(double x, double y) const {
     const double u = px(x);
     const double v = py(y);
     if (!std::isfinite(u) || !std::isfinite(v)) return {kNaN, kNaN};
-    return {std::clamp(u, -kCoordLimit, kCoordLimit), std::clamp(v, -kCoordLimit, kCoordLimit)};
+    return {u, v};
   }
   double right() const { return left + width; }
   double bottom() const { return top + height; }
 };
+
+// ---- clipping to the plot area ---------------------------------------------------
+// Done here rather than with an SVG clipPath, which ImageMagick's renderer gets wrong.
+
+struct Rect {
+  double x0 = 0.0, y0 = 0.0, x1 = 0.0, y1 = 0.0;
+  bool contains(const Eigen::Vector2d& p, double tolerance = 0.0) const {
+    return p.x() >= x0 - tolerance && p.x() <= x1 + tolerance && p.y() >= y0 - tolerance &&
+           p.y() <= y1 + tolerance;
+  }
+};
+
+// Liang-Barsky: clips segment a-b to r; false when nothing is left. Ends inside the
+// rectangle are returned bit for bit.
+bool clip_segment(Eigen::Vector2d& a, Eigen::Vector2d& b, const Rect& r) {
+  const Eigen::Vector2d d = b - a;
+  double t0 = 0.0;
+  double t1 = 1.0;
+  const auto test = [&](double p, double q) {
+    if (p == 0.0) return q >= 0.0;
+    const double t = q / p;
+    if (p < 0.0) {
+      if (t > t1) return false;
+      t0 = std::max(t0, t);
+    } else {
+      if (t < t0) return false;
+      t1 = std::min(t1, t);
+    }
+    return true;
+  };
+  if (!test(-d.x(), a.x() - r.x0) || !test(d.x(), r.x1 - a.x()) || !test(-d.y(), a.y() - r.y0) ||
+      !test(d.y(), r.y1 - a.y())) {
+    return false;
+  }
+  const Eigen::Vector2d start = a;
+  if (t1 < 1.0) b = start + t1 * d;
+  if (t0 > 0.0) a = start + t0 * d;
+  return true;
+}
+
+// The parts of a polyline inside r.
+std::vector<std::vector<Eigen::Vector2d>> clip_polyline(const std::vector<Eigen::Vector2d>& run,
+                                                        const Rect& r) {
+  std::vector<std::vector<Eigen::Vector2d>> pieces;
+  if (run.size() == 1) {
+    if (r.contains(run[0])) pieces.push_back(run);
+    return pieces;
+  }
+  std::vector<Eigen::Vector2d> current;
+  for (std::size_t i = 0; i + 1 < run.size(); ++i) {
+    Eigen::Vector2d a = run[i];
+    Eigen::Vector2d b = run[i + 1];
+    if (!clip_segment(a, b, r)) {
+      if (!current.empty()) pieces.push_back(std::move(current));
+      current.clear();
+      continue;
+    }
+    if (!current.empty() && current.back() != a) {
+      pieces.push_back(std::move(current));
+      current.clear();
+    }
+    if (current.empty()) current.push_back(a);
+    current.push_back(b);
+  }
+  if (!current.empty()) pieces.push_back(std::move(current));
+  return pieces;
+}
+
+// Sutherland-Hodgman: a polygon clipped to r (empty when nothing is left).
+std::vector<Eigen::Vector2d> clip_polygon(std::vector<Eigen::Vector2d> polygon, const Rect& r) {
+  const auto clip_edge = [&](const auto& inside, const auto& cross) {
+    std::vector<Eigen::Vector2d> out;
+    out.reserve(polygon.size() + 4);
+    for (std::size_t i = 0; i < polygon.size(); ++i) {
+      const Eigen::Vector2d& p = polygon[i];
+      const Eigen::Vector2d& q = polygon[(i + 1) % polygon.size()];
+      const bool p_in = inside(p);
+      const bool q_in = inside(q);
+      if (p_in) out.push_back(p);
+      if (p_in != q_in) out.push_back(cross(p, q));
+    }
+    polygon = std::move(out);
+  };
+  const auto at_x = [](double x) {
+    return [x](const Eigen::Vector2d& p, const Eigen::Vector2d& q) {
+      const double t = (x - p.x()) / (q.x() - p.x());
+      return Eigen::Vector2d(x, p.y() + t * (q.y() - p.y()));
+    };
+  };
+  const auto at_y = [](double y) {
+    return [y](const Eigen::Vector2d& p, const Eigen::Vector2d& q) {
+      const double t = (y - p.y()) / (q.y() - p.y());
+      return Eigen::Vector2d(p.x() + t * (q.x() - p.x()), y);
+    };
+  };
+  clip_edge([&](const Eigen::Vector2d& p) { return p.x() >= r.x0; }, at_x(r.x0));
+  if (polygon.empty()) return polygon;
+  clip_edge([&](const Eigen::Vector2d& p) { return p.x() <= r.x1; }, at_x(r.x1));
+  if (polygon.empty()) return polygon;
+  clip_edge([&](const Eigen::Vector2d& p) { return p.y() >= r.y0; }, at_y(r.y0));
+  if (polygon.empty()) return polygon;
+  clip_edge([&](const Eigen::Vector2d& p) { return p.y() <= r.y1; }, at_y(r.y1));
+  if (polygon.size() < 3) polygon.clear();
+  return polygon;
+}
+
+Rect plot_rect(const Mapper& m) { return {m.left, m.top, m.right(), m.bottom()}; }
 
 Mapper mapper_of(const AxesLayout& layout) {
   Mapper m;
@@ -751,7 +870,23 @@ struct detail::Access {
     double y_label_x = 0.0;  // baseline of the rotated y labels
   };
 
-  static const std::vector<Item>& items(const Axes& a) { return a.items_; }
+  // The automatic ranges of one axes on its own: data plus margins (y transformed).
+  static std::pair<std::pair<double, double>, std::pair<double, double>> auto_ranges(const Axes& a) {
+    Span xs, ys;
+    data_spans(a, xs, ys);
+    return {finalize_span(xs, a.xlim_, false), finalize_span(ys, a.ylim_, a.log_y_)};
+  }
+
+  // Width and height of the legend box in px; zero without a legend.
+  static std::pair<double, double> legend_size(const Axes& a) {
+    if (a.legend_ == LegendLocation::kNone) return {0.0, 0.0};
+    const auto entries = legend_entries(a);
+    if (entries.empty()) return {0.0, 0.0};
+    double widest = 0.0;
+    for (const auto& e : entries) widest = std::max(widest, text_width(e.style.label, kLegendFont));
+    return {kLegendPad + kLegendSwatch + 6.0 + widest + kLegendPad,
+            2.0 * 5.0 + kLegendRow * static_cast<double>(entries.size())};
+  }
 
   // Data extents of one axes: x in data units, y transformed.
   static void data_spans(const Axes& a, Span& xs, Span& ys) {
@@ -930,7 +1065,10 @@ struct detail::Access {
         const double last_px = left + (x_ticks.values.back() - xr.first) / (xr.second - xr.first) * w;
         overhang = last_px + 0.5 * text_width(x_ticks.labels.back(), kTickFont) - (left + w);
       }
-      const double new_right = std::max(16.0, overhang + 8.0);
+      double new_right = std::max(16.0, overhang + 8.0);
+      for (const Axes& a : f.axes_) {
+        if (a.legend_ == LegendLocation::kOutsideRight) new_right = std::max(new_right, legend_size(a).first + 20.0);
+      }
       if ((std::abs(new_left - left) < 0.5 && std::abs(new_right - right) < 0.5) || iteration >= 4) {
         break;
       }
@@ -970,25 +1108,37 @@ struct detail::Access {
   };
 
   // Splits the mapped points at non-finite ones and decimates each run.
+  // The mapped points split at the ones that cannot be drawn (not decimated).
   static std::vector<std::vector<Eigen::Vector2d>> mapped_runs(const Mapper& m,
                                                                const std::vector<double>& xs,
                                                                const std::vector<double>& ys) {
     std::vector<std::vector<Eigen::Vector2d>> runs;
     std::vector<Eigen::Vector2d> current;
-    const auto flush = [&] {
-      if (!current.empty()) runs.push_back(decimate_polyline(current, kDecimatePx));
-      current.clear();
-    };
     for (std::size_t i = 0; i < xs.size(); ++i) {
       const Eigen::Vector2d p = m(xs[i], ys[i]);
       if (p.allFinite()) {
         current.push_back(p);
-      } else {
-        flush();
+      } else if (!current.empty()) {
+        runs.push_back(std::move(current));
+        current.clear();
       }
     }
-    flush();
+    if (!current.empty()) runs.push_back(std::move(current));
     return runs;
+  }
+
+  // Drawable pieces of a polyline: split at non-finite points, clipped to the plot
+  // area, decimated.
+  static std::vector<std::vector<Eigen::Vector2d>> polyline_pieces(const Mapper& m,
+                                                                   const std::vector<double>& xs,
+                                                                   const std::vector<double>& ys) {
+    std::vector<std::vector<Eigen::Vector2d>> pieces;
+    for (const auto& run : mapped_runs(m, xs, ys)) {
+      for (auto& piece : clip_polyline(run, plot_rect(m))) {
+        pieces.push_back(decimate_polyline(piece, kDecimatePx));
+      }
+    }
+    return pieces;
   }
 
   static void put_polyline(std::string& d, const std::vector<Eigen::Vector2d>& run) {
@@ -1073,17 +1223,15 @@ struct detail::Access {
   }
 
   static void put_marker_paint(std::string& out, const Color& color, const Style& style) {
-    const double opacity = std::clamp(style.opacity, 0.0, 1.0);
+    const std::string colour = paint(color, style.opacity);
     if (marker_is_stroked_only(style)) {
       put_attr(out, "fill", "none");
-      put_attr(out, "stroke", color.hex());
+      put_attr(out, "stroke", colour);
       put_attr(out, "stroke-width", std::max(0.0, style.stroke_width));
     } else {
-      put_attr(out, "fill", color.hex());
-      put_attr(out, "stroke", color.hex());
-      put_attr(out, "stroke-width", 0.5);
+      put_attr(out, "fill", colour);
+      out += " stroke=\"none\"";
     }
-    if (opacity < 1.0) put_attr(out, "opacity", opacity);
   }
 
   static double band_fill_opacity(const Style& style) {
@@ -1091,35 +1239,56 @@ struct detail::Access {
                       0.0, 1.0);
   }
 
+  // One stroked element: a <path>, or, for a dashed style with several subpaths, a
+  // <g> of one <path> per subpath (ImageMagick draws a dashed line joining the
+  // subpaths of one path).
+  static void put_stroked(std::string& out, std::string_view cls, const std::vector<std::string>& subpaths,
+                          const Color& color, const Style& style, std::string_view extra = {}) {
+    if (subpaths.empty()) return;
+    const bool split = !style.dash.empty() && subpaths.size() > 1;
+    out += split ? "<g" : "<path";
+    put_attr(out, "class", cls);
+    out += " fill=\"none\"";
+    put_stroke(out, color, style);
+    out += extra;
+    if (split) {
+      out += ">\n";
+      for (const auto& d : subpaths) out += "<path d=\"" + d + "\"/>\n";
+      out += "</g>\n";
+      return;
+    }
+    out += " d=\"";
+    for (const auto& d : subpaths) out += d;
+    out += "\"/>\n";
+  }
+
+  static void put_closed_path(std::string& d, const std::vector<Eigen::Vector2d>& polygon) {
+    put_polyline(d, polygon);
+    d += 'Z';
+  }
+
   static void render_item(std::string& out, const Item& item, const Mapper& m, Obstacles& obstacles) {
+    const Rect area = plot_rect(m);
     switch (item.kind) {
       case ItemKind::kLine: {
-        std::string d;
-        for (const auto& run : mapped_runs(m, item.x, item.y)) {
-          put_polyline(d, run);
-          obstacles.add_polyline(run);
+        std::vector<std::string> subpaths;
+        for (const auto& piece : polyline_pieces(m, item.x, item.y)) {
+          put_polyline(subpaths.emplace_back(), piece);
+          obstacles.add_polyline(piece);
         }
-        if (d.empty()) return;
-        out += "<path class=\"line\" fill=\"none\"";
-        put_stroke(out, item.color, item.style);
-        out += " stroke-linejoin=\"round\" stroke-linecap=\"round\" d=\"";
-        out += d;
-        out += "\"/>\n";
+        put_stroked(out, "line", subpaths, item.color, item.style,
+                    " stroke-linejoin=\"round\" stroke-linecap=\"round\"");
         return;
       }
       case ItemKind::kScatter: {
         std::string d;
         std::unordered_set<std::uint64_t> seen;
-        const double reach = item.style.marker_size;
         for (std::size_t i = 0; i < item.x.size(); ++i) {
           const Eigen::Vector2d p = m(item.x[i], item.y[i]);
-          if (!p.allFinite()) continue;
-          if (p.x() < m.left - reach || p.x() > m.right() + reach || p.y() < m.top - reach ||
-              p.y() > m.bottom() + reach) {
-            continue;  // outside the plot area: clipped anyway
-          }
-          const auto qx = static_cast<std::uint64_t>(std::llround(p.x() / kDecimatePx) + (1LL << 30));
-          const auto qy = static_cast<std::uint64_t>(std::llround(p.y() / kDecimatePx) + (1LL << 30));
+          if (!p.allFinite() || !area.contains(p, 0.5)) continue;
+          // One marker per half-pixel cell.
+          const auto qx = static_cast<std::uint64_t>(std::llround((p.x() + 1e5) / kDecimatePx));
+          const auto qy = static_cast<std::uint64_t>(std::llround((p.y() + 1e5) / kDecimatePx));
           if (!seen.insert((qx << 32U) | qy).second) continue;
           put_marker(d, item.style.marker, p.x(), p.y(), item.style.marker_size);
           obstacles.add(p);
@@ -1134,22 +1303,24 @@ struct detail::Access {
       }
       case ItemKind::kBand: {
         // Runs where x, lower and upper are all drawable; each run is one closed
-        // polygon: the upper edge forward, the lower edge back. On a log axis a lower
-        // bound <= 0 is drawn at the bottom of the plot.
+        // polygon (the upper edge forward, the lower edge back) clipped to the plot
+        // area. On a log axis a lower bound <= 0 is drawn below the plot's bottom.
         const double floor_y = m.log_y ? std::pow(10.0, m.y0 - 1.0) : -kInf;
         std::string d;
         std::vector<double> rx, rlo, rhi;
         const auto flush = [&] {
           if (!rx.empty()) {
-            auto up = mapped_runs(m, rx, rhi);
-            auto down = mapped_runs(m, rx, rlo);
+            const auto up = mapped_runs(m, rx, rhi);
+            const auto down = mapped_runs(m, rx, rlo);
             if (up.size() == 1 && down.size() == 1) {
-              std::vector<Eigen::Vector2d> polygon = up[0];
-              polygon.insert(polygon.end(), down[0].rbegin(), down[0].rend());
-              put_polyline(d, polygon);
-              d += 'Z';
-              obstacles.add_polyline(up[0]);
-              obstacles.add_polyline(down[0]);
+              std::vector<Eigen::Vector2d> polygon = decimate_polyline(up[0], kDecimatePx);
+              const auto lower = decimate_polyline(down[0], kDecimatePx);
+              polygon.insert(polygon.end(), lower.rbegin(), lower.rend());
+              polygon = clip_polygon(std::move(polygon), area);
+              if (!polygon.empty()) {
+                put_closed_path(d, polygon);
+                obstacles.add_polyline(polygon);
+              }
             }
           }
           rx.clear();
@@ -1173,8 +1344,7 @@ struct detail::Access {
         flush();
         if (d.empty()) return;
         out += "<path class=\"band\" stroke=\"none\"";
-        put_attr(out, "fill", item.color.hex());
-        put_attr(out, "fill-opacity", band_fill_opacity(item.style));
+        put_attr(out, "fill", paint(item.color, band_fill_opacity(item.style)));
         out += " d=\"";
         out += d;
         out += "\"/>\n";
@@ -1184,29 +1354,27 @@ struct detail::Access {
         double y_lo = item.y[0];
         const double y_hi = item.y[1];
         if (m.log_y && y_lo <= 0.0) y_lo = std::pow(10.0, m.y0 - 1.0);
-        const double top_px = std::clamp(m.py(y_hi), -kCoordLimit, kCoordLimit);
-        const double bottom_px = std::clamp(m.py(y_lo), -kCoordLimit, kCoordLimit);
+        const double top_px = m.py(y_hi);
+        const double bottom_px = m.py(y_lo);
         if (!std::isfinite(top_px) || !std::isfinite(bottom_px)) return;
-        out += "<rect class=\"hband\" stroke=\"none\"";
-        put_attr(out, "x", m.left);
-        put_attr(out, "y", top_px);
-        put_attr(out, "width", m.width);
-        put_attr(out, "height", std::max(0.0, bottom_px - top_px));
-        put_attr(out, "fill", item.color.hex());
-        put_attr(out, "fill-opacity", band_fill_opacity(item.style));
-        out += "/>\n";
-        if (item.style.stroke_width > 0.0) {
-          out += "<path class=\"hband-edge\" fill=\"none\"";
-          put_stroke(out, item.color, item.style);
-          out += " d=\"M";
-          out += num(m.left) + ' ' + num(top_px) + 'H' + num(m.right());
-          out += 'M' + num(m.left) + ' ' + num(bottom_px) + 'H' + num(m.right());
-          out += "\"/>\n";
+        const double y0 = std::clamp(top_px, m.top, m.bottom());
+        const double y1 = std::clamp(bottom_px, m.top, m.bottom());
+        if (y1 > y0) {
+          out += "<rect class=\"hband\" stroke=\"none\"";
+          put_attr(out, "x", m.left);
+          put_attr(out, "y", y0);
+          put_attr(out, "width", m.width);
+          put_attr(out, "height", y1 - y0);
+          put_attr(out, "fill", paint(item.color, band_fill_opacity(item.style)));
+          out += "/>\n";
         }
-        for (double x = m.left; x <= m.right(); x += 10.0) {
-          obstacles.add({x, top_px});
-          obstacles.add({x, bottom_px});
+        std::vector<std::string> edges;
+        for (const double edge : {top_px, bottom_px}) {
+          if (edge < m.top - 0.5 || edge > m.bottom() + 0.5) continue;
+          edges.push_back('M' + num(m.left) + ' ' + num(edge) + 'H' + num(m.right()));
+          for (double x = m.left; x <= m.right(); x += 10.0) obstacles.add({x, edge});
         }
+        if (item.style.stroke_width > 0.0) put_stroked(out, "hband-edge", edges, item.color, item.style);
         return;
       }
       case ItemKind::kHLine:
@@ -1214,16 +1382,18 @@ struct detail::Access {
         const bool horizontal = item.kind == ItemKind::kHLine;
         const double at = horizontal ? m.py(item.y[0]) : m.px(item.x[0]);
         if (!std::isfinite(at)) return;
-        const double c = std::clamp(at, -kCoordLimit, kCoordLimit);
+        if (horizontal ? (at < m.top - 0.5 || at > m.bottom() + 0.5) : (at < m.left - 0.5 || at > m.right() + 0.5)) {
+          return;  // outside the plot area
+        }
         out += horizontal ? "<path class=\"hline\" fill=\"none\"" : "<path class=\"vline\" fill=\"none\"";
         put_stroke(out, item.color, item.style);
         out += " d=\"M";
         if (horizontal) {
-          out += num(m.left) + ' ' + num(c) + 'H' + num(m.right());
-          for (double x = m.left; x <= m.right(); x += 10.0) obstacles.add({x, c});
+          out += num(m.left) + ' ' + num(at) + 'H' + num(m.right());
+          for (double x = m.left; x <= m.right(); x += 10.0) obstacles.add({x, at});
         } else {
-          out += num(c) + ' ' + num(m.top) + 'V' + num(m.bottom());
-          for (double y = m.top; y <= m.bottom(); y += 10.0) obstacles.add({c, y});
+          out += num(at) + ' ' + num(m.top) + 'V' + num(m.bottom());
+          for (double y = m.top; y <= m.bottom(); y += 10.0) obstacles.add({at, y});
         }
         out += "\"/>\n";
         return;
@@ -1237,17 +1407,15 @@ struct detail::Access {
   }
 
   static void render_ellipses(std::string& out, const Item& item, const Mapper& m, Obstacles& obstacles) {
+    const Rect area = plot_rect(m);
     const double fill_opacity = std::clamp(item.style.fill_opacity.value_or(0.0), 0.0, 1.0);
-    std::string paint;
-    if (fill_opacity > 0.0) {
-      put_attr(paint, "fill", item.color.hex());
-      put_attr(paint, "fill-opacity", fill_opacity);
-    } else {
-      put_attr(paint, "fill", "none");
-    }
-    put_stroke(paint, item.color, item.style);
+    std::string paint_attrs;
+    put_attr(paint_attrs, "fill", fill_opacity > 0.0 ? paint(item.color, fill_opacity) : std::string("none"));
+    put_stroke(paint_attrs, item.color, item.style);
+    constexpr int kPolygonPoints = 96;
     for (std::size_t i = 0; i < item.x.size(); ++i) {
       const Eigen::Matrix2d& cov = item.covariances[i];
+      std::vector<Eigen::Vector2d> polygon;  // used when the ellipse is not drawn whole
       if (!m.log_y) {
         // The data ellipse {c + A u : |u| = 1}, A A^T = n^2 cov, maps to the screen
         // through S = diag(sx, -sy): its screen shape matrix is S cov S.
@@ -1256,44 +1424,63 @@ struct detail::Access {
         const Eigen::Matrix2d scale = Eigen::Vector2d(m.sx(), -m.sy()).asDiagonal();
         const auto geometry = covariance_ellipse(scale * cov * scale, item.n_sigma);
         if (!geometry) continue;
-        const double rx = std::clamp(geometry->semi_major, kMinEllipsePx, kCoordLimit);
-        const double ry = std::clamp(geometry->semi_minor, kMinEllipsePx, kCoordLimit);
-        out += "<ellipse class=\"ellipse\" cx=\"0\" cy=\"0\"";
-        put_attr(out, "rx", rx);
-        put_attr(out, "ry", ry);
-        put_attr(out, "transform",
-                 fmt::format("translate({} {}) rotate({})", num(center.x()), num(center.y()),
-                             num(geometry->angle * 180.0 / std::numbers::pi)));
-        out += paint;
-        out += "/>\n";
-        obstacles.add(center);
-        const Eigen::Vector2d major(std::cos(geometry->angle), std::sin(geometry->angle));
-        obstacles.add(center + rx * major);
-        obstacles.add(center - rx * major);
+        const double rx = std::max(geometry->semi_major, kMinEllipsePx);
+        const double ry = std::max(geometry->semi_minor, kMinEllipsePx);
+        const double c = std::cos(geometry->angle);
+        const double s = std::sin(geometry->angle);
+        const double half_w = std::hypot(rx * c, ry * s);
+        const double half_h = std::hypot(rx * s, ry * c);
+        const Rect box{center.x() - half_w, center.y() - half_h, center.x() + half_w, center.y() + half_h};
+        if (box.x1 < area.x0 || box.x0 > area.x1 || box.y1 < area.y0 || box.y0 > area.y1) continue;
+        if (area.contains({box.x0, box.y0}, 0.5) && area.contains({box.x1, box.y1}, 0.5)) {
+          // Whole: two half-ellipse arcs between the ends of the major axis. (A path
+          // rather than <ellipse transform=...>: ImageMagick misplaces transformed
+          // elements that follow a <text>.)
+          const Eigen::Vector2d end = rx * Eigen::Vector2d(c, s);
+          const std::string arc = fmt::format("A{} {} {} 1 0 ", num(rx), num(ry),
+                                              num(geometry->angle * 180.0 / std::numbers::pi));
+          const Eigen::Vector2d p0 = center + end;
+          const Eigen::Vector2d p1 = center - end;
+          out += "<path class=\"ellipse\"";
+          out += paint_attrs;
+          out += " d=\"M" + num(p0.x()) + ' ' + num(p0.y()) + arc + num(p1.x()) + ' ' + num(p1.y()) + arc +
+                 num(p0.x()) + ' ' + num(p0.y()) + "Z\"/>\n";
+          obstacles.add(center);
+          obstacles.add(p0);
+          obstacles.add(p1);
+          continue;
+        }
+        for (int k = 0; k < kPolygonPoints; ++k) {
+          const double t = 2.0 * std::numbers::pi * k / kPolygonPoints;
+          const double u = rx * std::cos(t);
+          const double v = ry * std::sin(t);
+          polygon.emplace_back(center.x() + c * u - s * v, center.y() + s * u + c * v);
+        }
       } else {
-        // On a log axis the contour is no ellipse on screen: draw it as a polygon.
+        // On a log axis the contour is no ellipse on screen: a polygon, with points at
+        // y <= 0 put below the plot.
         const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(cov);
         const Eigen::Matrix2d A = solver.eigenvectors() *
                                   solver.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal() *
                                   item.n_sigma;
-        std::vector<double> xs, ys;
-        for (int k = 0; k <= 72; ++k) {
-          const double t = 2.0 * std::numbers::pi * k / 72.0;
-          const Eigen::Vector2d p = Eigen::Vector2d(item.x[i], item.y[i]) +
-                                    A * Eigen::Vector2d(std::cos(t), std::sin(t));
-          xs.push_back(p.x());
-          ys.push_back(p.y());
+        bool ok = true;
+        for (int k = 0; k < kPolygonPoints && ok; ++k) {
+          const double t = 2.0 * std::numbers::pi * k / kPolygonPoints;
+          const Eigen::Vector2d p = Eigen::Vector2d(item.x[i], item.y[i]) + A * Eigen::Vector2d(std::cos(t), std::sin(t));
+          Eigen::Vector2d q = m(p.x(), p.y() > 0.0 ? p.y() : std::pow(10.0, m.y0 - 1.0));
+          ok = q.allFinite();
+          polygon.push_back(q);
         }
-        std::string d;
-        for (const auto& run : mapped_runs(m, xs, ys)) {
-          put_polyline(d, run);
-          obstacles.add_polyline(run);
-        }
-        if (d.empty()) continue;
-        out += "<path class=\"ellipse\"";
-        out += paint;
-        out += " d=\"" + d + "\"/>\n";
+        if (!ok) continue;
       }
+      polygon = clip_polygon(std::move(polygon), area);
+      if (polygon.empty()) continue;
+      std::string d;
+      put_closed_path(d, polygon);
+      obstacles.add_polyline(polygon);
+      out += "<path class=\"ellipse\"";
+      out += paint_attrs;
+      out += " d=\"" + d + "\"/>\n";
     }
   }
 
@@ -1325,13 +1512,10 @@ struct detail::Access {
     if (a.legend_ == LegendLocation::kNone) return;
     const auto entries = legend_entries(a);
     if (entries.empty()) return;
-    const double pad = 8.0;
-    const double swatch = 26.0;
-    const double row = kLegendFont * 1.5;
-    double widest = 0.0;
-    for (const auto& e : entries) widest = std::max(widest, text_width(e.style.label, kLegendFont));
-    const double box_w = pad + swatch + 6.0 + widest + pad;
-    const double box_h = 2.0 * 5.0 + row * static_cast<double>(entries.size());
+    const double pad = kLegendPad;
+    const double swatch = kLegendSwatch;
+    const double row = kLegendRow;
+    const auto [box_w, box_h] = legend_size(a);
     const double inset = 8.0;
     const double xl = m.left + inset;
     const double xr = m.right() - inset - box_w;
@@ -1349,7 +1533,9 @@ struct detail::Access {
                                                {LegendLocation::kBest, xc, yt},
                                                {LegendLocation::kBest, xc, yb}}};
     Candidate chosen = candidates[0];
-    if (a.legend_ == LegendLocation::kBest) {
+    if (a.legend_ == LegendLocation::kOutsideRight) {
+      chosen = {LegendLocation::kOutsideRight, m.right() + 12.0, m.top};
+    } else if (a.legend_ == LegendLocation::kBest) {
       std::size_t best_score = std::numeric_limits<std::size_t>::max();
       for (const auto& c : candidates) {
         std::size_t score = 0;
@@ -1377,7 +1563,7 @@ struct detail::Access {
     put_attr(out, "y", chosen.y);
     put_attr(out, "width", box_w);
     put_attr(out, "height", box_h);
-    out += " rx=\"3\" fill=\"#ffffff\" fill-opacity=\"0.88\" stroke=\"#bbbbbb\" stroke-width=\"1\"/>\n";
+    out += " rx=\"3\" fill=\"rgba(255,255,255,0.88)\" stroke=\"#bbbbbb\" stroke-width=\"1\"/>\n";
     for (std::size_t i = 0; i < entries.size(); ++i) {
       const LegendEntry& e = entries[i];
       const double cy = chosen.y + 5.0 + row * (static_cast<double>(i) + 0.5);
@@ -1407,8 +1593,7 @@ struct detail::Access {
           put_attr(out, "y", cy - 5.0);
           put_attr(out, "width", swatch);
           put_attr(out, "height", 10.0);
-          put_attr(out, "fill", e.color.hex());
-          put_attr(out, "fill-opacity", band_fill_opacity(e.style));
+          put_attr(out, "fill", paint(e.color, band_fill_opacity(e.style)));
           if (e.kind == ItemKind::kHBand && e.style.stroke_width > 0.0) {
             put_stroke(out, e.color, swatch_style);
           } else {
@@ -1422,12 +1607,7 @@ struct detail::Access {
           put_attr(out, "cy", cy);
           out += " rx=\"11\" ry=\"5\"";
           const double fo = std::clamp(e.style.fill_opacity.value_or(0.0), 0.0, 1.0);
-          if (fo > 0.0) {
-            put_attr(out, "fill", e.color.hex());
-            put_attr(out, "fill-opacity", fo);
-          } else {
-            put_attr(out, "fill", "none");
-          }
+          put_attr(out, "fill", fo > 0.0 ? paint(e.color, fo) : std::string("none"));
           put_stroke(out, e.color, swatch_style);
           out += "/>\n";
           break;
@@ -1446,13 +1626,6 @@ struct detail::Access {
     const AxesLayout& l = panel.layout;
     const Mapper m = mapper_of(l);
     out += fmt::format("<g class=\"axes\" id=\"axes-{}\">\n", index);
-    const std::string clip_id = fmt::format("clip-{}", index);
-    out += "<clipPath id=\"" + clip_id + "\"><rect";
-    put_attr(out, "x", l.left);
-    put_attr(out, "y", l.top);
-    put_attr(out, "width", l.width);
-    put_attr(out, "height", l.height);
-    out += "/></clipPath>\n";
 
     // Grid.
     if (a.grid_) {
@@ -1485,7 +1658,7 @@ struct detail::Access {
 
     // Data, clipped to the plot area.
     Obstacles obstacles;
-    out += "<g class=\"data\" clip-path=\"url(#" + clip_id + ")\">\n";
+    out += "<g class=\"data\">\n";
     for (const Item& item : a.items_) render_item(out, item, m, obstacles);
     out += "</g>\n";
     render_texts(out, a, m);
@@ -1558,7 +1731,7 @@ struct detail::Access {
         "<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" width=\"{0}\" height=\"{1}\" "
         "viewBox=\"0 0 {0} {1}\">\n",
         f.width_, f.height_);
-    out += fmt::format("<rect class=\"background\" x=\"0\" y=\"0\" width=\"{}\" height=\"{}\" fill=\"#ffffff\"/>\n",
+    out += fmt::format("<rect class=\"background\" x=\"0\" y=\"0\" width=\"{}\" height=\"{}\" fill=\"#ffffff\" stroke=\"none\"/>\n",
                        f.width_, f.height_);
     if (!f.title_.empty()) {
       const AxesLayout& l = c.panels.front().layout;
@@ -1579,6 +1752,15 @@ Figure::Figure(int width, int height, std::size_t rows) : width_(width), height_
     throw std::invalid_argument(fmt::format("Figure: {} x {} px is too small (100 x 100 at least)", width, height));
   }
   axes_.resize(rows);
+}
+
+Figure& Figure::set_size(int width, int height) {
+  if (width < 100 || height < 100) {
+    throw std::invalid_argument(fmt::format("Figure: {} x {} px is too small (100 x 100 at least)", width, height));
+  }
+  width_ = width;
+  height_ = height;
+  return *this;
 }
 
 Axes& Figure::axes(std::size_t row) {
@@ -1661,26 +1843,13 @@ Figure make_map_figure(const MapPlotData& data) {
     throw std::invalid_argument(fmt::format("make_map_figure: {} landmark covariances for {} means",
                                             data.landmark_covariances.size(), data.landmark_means.size()));
   }
-  // Size the figure so the data's aspect fills it: 900 px wide, height to match.
-  Span xs, ys;
-  for (const auto* points : {&data.estimated_path, &data.true_path, &data.landmark_means, &data.true_landmarks}) {
-    for (const auto& p : *points) {
-      if (p.allFinite()) {
-        xs.add(p.x());
-        ys.add(p.y());
-      }
-    }
-  }
-  double aspect = 0.75;
-  if (!xs.empty() && !ys.empty() && xs.hi > xs.lo && ys.hi > ys.lo) aspect = (ys.hi - ys.lo) / (xs.hi - xs.lo);
-  const double plot_width = 900.0 - 95.0;
-  const double chrome = (data.title.empty() ? 0.0 : kTitleFont + 14.0) + 12.0 + 56.0;
-  const int height = static_cast<int>(std::clamp(plot_width * aspect + chrome, 450.0, 1000.0));
-
-  Figure figure(900, height);
+  constexpr int kWidth = 1000;
+  constexpr int kTrialHeight = 700;
+  Figure figure(kWidth, kTrialHeight);
   figure.set_title(data.title);
   Axes& ax = figure.axes();
   ax.set_equal_aspect().set_xlabel(data.x_label).set_ylabel(data.y_label);
+  ax.set_legend(LegendLocation::kOutsideRight);
   if (!data.true_path.empty()) {
     ax.line(data.true_path, Style{.color = Color{0x33, 0x33, 0x33}, .stroke_width = 1.4, .dash = "6,4",
                                   .label = data.true_path_label});
@@ -1702,6 +1871,12 @@ Figure make_map_figure(const MapPlotData& data) {
     ax.scatter(data.landmark_means, Style{.color = tab10(3), .stroke_width = 1.8, .label = "estimated landmarks",
                                           .marker = Marker::kCross, .marker_size = 7.0});
   }
+  // Height so that the data's aspect fills the plot area (no blank bands).
+  const AxesLayout trial = figure.layout().front();
+  const auto [xr, yr] = detail::Access::auto_ranges(ax);
+  const double wanted = trial.width * (yr.second - yr.first) / (xr.second - xr.first);
+  const double chrome = kTrialHeight - trial.height;
+  figure.set_size(kWidth, static_cast<int>(std::lround(std::clamp(wanted + chrome, 450.0, 1100.0))));
   return figure;
 }
 

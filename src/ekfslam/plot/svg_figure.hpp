@@ -96,7 +96,8 @@ enum class LegendLocation {
   kUpperLeft,
   kLowerLeft,
   kLowerRight,
-  kNone,  ///< no legend
+  kOutsideRight,  ///< right of the plot area, top-aligned; the plot area narrows to make room
+  kNone,          ///< no legend
 };
 
 // ---------------------------------------------------------------------------------
@@ -256,6 +257,9 @@ class Figure {
   /// The shared x label (the bottom axes' x label).
   Figure& set_xlabel(std::string label);
 
+  /// Changes the page size (same limits as the constructor).
+  Figure& set_size(int width, int height);
+
   int width() const { return width_; }
   int height() const { return height_; }
 
@@ -295,8 +299,8 @@ struct MapPlotData {
   std::string estimated_path_label = "estimate";
   std::string x_label = "x [m]", y_label = "y [m]";
 };
-/// Equal aspect; the figure's height follows the data's aspect (within 450..1000 px
-/// for a 900 px width). std::invalid_argument when covariances are neither empty nor
+/// Equal aspect, legend right of the map; 1000 px wide, the height follows the data's
+/// aspect (450..1100 px). std::invalid_argument when covariances are neither empty nor
 /// as many as the means.
 Figure make_map_figure(const MapPlotData& data);
 void save_map_plot(const MapPlotData& data, const std::string& path);
