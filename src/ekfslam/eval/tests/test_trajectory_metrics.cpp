@@ -38,6 +38,8 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
+
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/eval/trajectory_metrics.hpp"
 #include "ekfslam/io/trajectory_io.hpp"
@@ -734,6 +736,71 @@ TEST(LandmarkMapError, PlanarMapWithSE2AndWithTheTrajectoryAlignment) {
                                                   {AlignmentMode::kSE2, 0});
   const LandmarkMapError via_trajectory = landmark_map_error(estimated, truth, ate.alignment);
   EXPECT_LT(via_trajectory.statistics.max, 1e-12 * 10);
+}
+
+// ---------------------------------------------------------------------------
+// The `ekfslam eval` command gives the same figures as evo.
+
+fs::path ekfslam_binary() {
+  if (const char* from_environment = std::getenv("EKFSLAM_BINARY")) return from_environment;
+  // Run by hand: the program is built beside the test binaries.
+  const fs::path beside = fs::read_symlink("/proc/self/exe").parent_path() / "ekfslam";
+  if (!fs::is_regular_file(beside)) {
+    throw std::runtime_error("ekfslam program not found (set EKFSLAM_BINARY); looked at " + beside.string());
+  }
+  return beside;
+}
+
+/// Single-quoted for the shell (the test paths hold no quote).
+std::string quoted(const fs::path& path) {
+  std::string text = path.string();
+  text.insert(text.begin(), '\'');
+  text.push_back('\'');
+  return text;
+}
+
+TEST(EvalCommand, ReproducesEvoFiguresAndWritesTheSummary) {
+  const fs::path dir = evo_testdata_dir();
+  const fs::path out_dir = fs::temp_directory_path() / ("ekfslam_eval_cmd_" + std::to_string(::getpid()));
+  fs::create_directories(out_dir);
+  const fs::path summary_file = out_dir / "summary.json";
+  const std::string command = quoted(ekfslam_binary()) + " eval --gt " + quoted(dir / "KITTI_00_gt.txt") +
+                              " --est " + quoted(dir / "KITTI_00_ORB.txt") +
+                              " --format kitti --align se3 --delta 10 --delta-unit m --out " +
+                              quoted(summary_file) + " > " + quoted(out_dir / "stdout.txt");
+  ASSERT_EQ(std::system(command.c_str()), 0) << command;
+  std::ifstream stream(summary_file);
+  ASSERT_TRUE(stream) << "no summary at " << summary_file;
+  const nlohmann::json summary = nlohmann::json::parse(stream);
+  const auto statistics_of = [](const nlohmann::json& j) {
+    ErrorStatistics s;
+    s.count = j.at("count");
+    s.rmse = j.at("rmse");
+    s.mean = j.at("mean");
+    s.median = j.at("median");
+    s.std = j.at("std");
+    s.min = j.at("min");
+    s.max = j.at("max");
+    s.sse = j.at("sse");
+    return s;
+  };
+  // JSON carries doubles to 17 digits, so evo's tolerance applies unchanged.
+  expect_statistics_match(statistics_of(summary.at("ate").at("statistics")),
+                          load_evo_result(dir / "res_files" / "orb_ape.zip").stats);
+  expect_statistics_match(statistics_of(summary.at("rpe").at("translation_m")),
+                          load_evo_result(dir / "res_files" / "orb_rpe.zip").stats);
+
+  // A malformed file: non-zero exit, and the message names file and line.
+  const fs::path bad = out_dir / "bad.tum";
+  std::ofstream(bad) << "1.0 0 0 0 0 0 0 1\n2.0 0 0 0 0 0 0\n";
+  const fs::path error_file = out_dir / "stderr.txt";
+  const std::string failing = quoted(ekfslam_binary()) + " eval --gt " + quoted(bad) + " --est " +
+                              quoted(bad) + " 2> " + quoted(error_file);
+  EXPECT_NE(std::system(failing.c_str()), 0);
+  std::ostringstream message;
+  message << std::ifstream(error_file).rdbuf();
+  EXPECT_NE(message.str().find(bad.string() + ":2:"), std::string::npos) << message.str();
+  fs::remove_all(out_dir);
 }
 
 }  // namespace
