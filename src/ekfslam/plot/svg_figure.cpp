@@ -35,6 +35,7 @@ constexpr double kLegendSwatch = 26.0;
 constexpr double kLegendRow = kLegendFont * 1.5;
 constexpr double kRangeMargin = 0.04;   // of the data span, each side
 constexpr double kDecimatePx = 0.5;     // polyline points closer than this are dropped
+constexpr double kScatterCellPx = 1.0;  // one scatter marker per cell of this size
 constexpr double kCoordLimit = 1.0e5;   // px; coordinates are clamped to +-this
 constexpr double kMinEllipsePx = 0.5;   // smallest drawn semi-axis
 constexpr double kPsdTolerance = 1e-9;  // relative, for negative eigenvalues
@@ -1286,9 +1287,9 @@ struct detail::Access {
         for (std::size_t i = 0; i < item.x.size(); ++i) {
           const Eigen::Vector2d p = m(item.x[i], item.y[i]);
           if (!p.allFinite() || !area.contains(p, 0.5)) continue;
-          // One marker per half-pixel cell.
-          const auto qx = static_cast<std::uint64_t>(std::llround((p.x() + 1e5) / kDecimatePx));
-          const auto qy = static_cast<std::uint64_t>(std::llround((p.y() + 1e5) / kDecimatePx));
+          // One marker per pixel cell.
+          const auto qx = static_cast<std::uint64_t>(std::llround((p.x() + 1e5) / kScatterCellPx));
+          const auto qy = static_cast<std::uint64_t>(std::llround((p.y() + 1e5) / kScatterCellPx));
           if (!seen.insert((qx << 32U) | qy).second) continue;
           put_marker(d, item.style.marker, p.x(), p.y(), item.style.marker_size);
           obstacles.add(p);
@@ -1817,7 +1818,7 @@ void Figure::save_png(const std::string& path, double scale) const {
       fmt::format("ekfslam-plot-{}-{}.svg", ::getpid(), counter.fetch_add(1));
   save(svg_path.string());
   const std::string command =
-      fmt::format("{} -density {} -background white svg:{} -flatten png:{} 2>&1", shell_quote(convert),
+      fmt::format("{} -density {} -background white svg:{} -flatten -depth 8 png:{} 2>&1", shell_quote(convert),
                   num(96.0 * scale), shell_quote(svg_path.string()), shell_quote(path));
   std::string output;
   int status = -1;

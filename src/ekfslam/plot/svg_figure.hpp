@@ -15,18 +15,30 @@
 //     the range that is too short is widened, the plot box keeps its size;
 //   * polylines are decimated in screen space (a point closer than 0.5 px to the last
 //     kept one is dropped; the ends of every segment are kept), so a 100k-point path
-//     makes a file of a few tens of kB; NaN / inf (and y <= 0 on a log axis) break a
-//     polyline into separate segments;
+//     makes a file of tens of kB (its length in px decides, not its point count);
+//     NaN / inf (and y <= 0 on a log axis) break a polyline into separate segments;
+//   * everything is clipped to the plot area geometrically (polylines, band and
+//     ellipse polygons are cut at the frame, markers outside it are dropped), so
+//     set_xlim / set_ylim zooms work in every renderer;
 //   * ellipse(): the n-sigma contour of a 2x2 covariance. The covariance is
 //     symmetrised; a non-finite one, or one with an eigenvalue below
 //     -1e-9 * |largest eigenvalue| (not PSD), or an all-zero one, is SKIPPED (nothing
 //     is drawn, ellipse() returns false). Slightly negative eigenvalues within that
 //     tolerance are clamped to 0; a rank-1 covariance is drawn as a flat ellipse
-//     whose minor semi-axis is clamped to 0.5 px so it shows as a thin line.
+//     whose minor semi-axis is clamped to 0.5 px so it shows as a thin line. With
+//     different x and y scales the contour is mapped exactly (the screen ellipse is
+//     the eigen-decomposition of S cov S, S = diag(px per x unit, -px per y unit)).
 //
-// Every element the figure writes carries a class attribute naming what it is
-// (class="line", "scatter", "band", "hband", "ellipse", "hline", "vline",
-// "annotation", "legend", "tick-label", ...) so tools and tests can find them.
+// Output: one element per series with a class attribute naming it (class="line",
+// "scatter", "band", "hband", "ellipse", "hline", "vline", "annotation", "legend",
+// "tick-label", ...) so tools and tests can find it. A whole ellipse is a
+// <path class="ellipse" d="M x0 y0 A rx ry angle 1 0 x1 y1 A ... Z"> (two arcs between
+// the ends of the major axis; angle in degrees, clockwise on screen); one cut by the
+// frame is a polygon path. The SVG is written for browsers and for ImageMagick's own
+// renderer alike: translucency as rgba() colours (ImageMagick ignores fill-opacity),
+// explicit stroke="none" (it strokes text and rects by default), no clipPath and no
+// transform attributes on shapes (it mishandles both), a dashed series with several
+// segments as a <g class="line"> of one <path> per segment.
 
 #include <Eigen/Core>
 
@@ -173,7 +185,7 @@ class Axes {
   Axes& line(std::span<const double> xs, std::span<const double> ys, Style style = {});
   Axes& line(std::span<const Eigen::Vector2d> points, Style style = {});
 
-  /// Markers at the points (markers closer than 0.5 px to a drawn one are dropped).
+  /// Markers at the points (one per 1 px cell: markers on top of a drawn one are dropped).
   Axes& scatter(std::span<const double> xs, std::span<const double> ys, Style style = {});
   Axes& scatter(std::span<const Eigen::Vector2d> points, Style style = {});
 

@@ -665,6 +665,64 @@ TEST(SvgFigure, HundredThousandPointPathMakesASmallFile) {
   EXPECT_NEAR((runs[0].back() - last).norm(), 0.0, 0.01);
 }
 
+TEST(SvgFigure, ZoomedAxesClipEverythingToThePlotArea) {
+  Figure fig(800, 600);
+  auto& ax = fig.axes();
+  ax.set_xlim(0, 10).set_ylim(0, 10);
+  // A line from inside to far outside, one entirely outside, markers in and out, an
+  // ellipse cut by the right edge, one outside, a band overflowing, lines outside.
+  ax.line(std::vector<double>{5, 50}, std::vector<double>{5, 5});
+  ax.line(std::vector<double>{20, 30}, std::vector<double>{20, 30});
+  ax.scatter(std::vector<double>{1, 2, 20, -5}, std::vector<double>{1, 2, 1, 1});
+  ASSERT_TRUE(ax.ellipse({10, 5}, Eigen::Matrix2d::Identity(), 2.0));
+  ASSERT_TRUE(ax.ellipse({30, 30}, Eigen::Matrix2d::Identity(), 2.0));
+  ax.band(std::vector<double>{-5, 15}, std::vector<double>{-5, -5}, std::vector<double>{5, 5});
+  ax.hline(20.0);
+  ax.vline(5.0);
+  const AxesLayout l = fig.layout().at(0);
+  const XmlNode root = parse_svg(fig.to_string());
+  const auto lines = find_all(root, "path", "line");
+  ASSERT_EQ(lines.size(), 1U);  // the one outside draws nothing
+  const auto runs = path_runs(lines[0]->attr("d"));
+  ASSERT_EQ(runs.size(), 1U);
+  ASSERT_EQ(runs[0].size(), 2U);
+  EXPECT_NEAR(runs[0][0].x(), l.to_pixel({5, 5}).x(), 0.006);
+  EXPECT_NEAR(runs[0][1].x(), l.left + l.width, 0.006);  // cut at the right edge
+  EXPECT_NEAR(runs[0][1].y(), l.to_pixel({5, 5}).y(), 0.006);
+  EXPECT_EQ(count_char(find_all(root, "path", "scatter").at(0)->attr("d"), 'M'), 2U);
+  const auto ellipses = find_all(root, "path", "ellipse");
+  ASSERT_EQ(ellipses.size(), 1U);
+  const std::string d = ellipses[0]->attr("d");
+  EXPECT_EQ(d.find('A'), std::string::npos);  // cut: a polygon, not arcs
+  const auto polygon = path_runs(d).at(0);
+  EXPECT_GT(polygon.size(), 10U);
+  for (const auto& p : polygon) {
+    EXPECT_LE(p.x(), l.left + l.width + 0.006);
+    EXPECT_GE(p.x(), l.to_pixel({8, 0}).x() - 0.01);  // 2-sigma circle of radius 2 around x = 10
+  }
+  const auto band = path_runs(find_all(root, "path", "band").at(0)->attr("d")).at(0);
+  for (const auto& p : band) {
+    EXPECT_GE(p.x(), l.left - 0.006);
+    EXPECT_LE(p.x(), l.left + l.width + 0.006);
+    EXPECT_LE(p.y(), l.top + l.height + 0.006);
+  }
+  EXPECT_TRUE(find_all(root, "path", "hline").empty());
+  EXPECT_EQ(find_all(root, "path", "vline").size(), 1U);
+}
+
+TEST(SvgFigure, DashedSeriesWithGapsIsOneGroupOfSegments) {
+  Figure fig;
+  fig.axes().line(std::vector<double>{0, 1, 2, 3, 4}, std::vector<double>{0, 1, kNaN, 1, 0},
+                  {.dash = "4,2", .label = "dashed"});
+  const XmlNode root = parse_svg(fig.to_string());
+  EXPECT_TRUE(find_all(root, "path", "line").empty());
+  const auto groups = find_all(root, "g", "line");
+  ASSERT_EQ(groups.size(), 1U);
+  EXPECT_EQ(groups[0]->attr("stroke-dasharray"), "4,2");
+  ASSERT_EQ(groups[0]->children.size(), 2U);
+  for (const auto& child : groups[0]->children) EXPECT_EQ(count_char(child.attr("d"), 'M'), 1U);
+}
+
 TEST(SvgFigure, ScatterDropsCoincidentMarkers) {
   std::vector<double> xs, ys;
   for (int i = 0; i < 10000; ++i) {
