@@ -9,6 +9,8 @@ int main(int argc, char** argv) {
   CLI::App app{"ekfslam: landmark-based EKF-SLAM with vision"};
   app.require_subcommand(1);
   ekfslam::app::register_sim2d_command(app);
+  ekfslam::app::register_eval_command(app);
+  ekfslam::app::register_mrclam_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
