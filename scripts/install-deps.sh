@@ -7,6 +7,8 @@ packages=(
   libeigen3-dev libfmt-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev
 )
+# `--bench` adds what the side-by-side comparisons need (MRPT is a bench-only dependency).
+if [ "${1:-}" = "--bench" ]; then packages+=(libmrpt-dev); fi
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
