@@ -7,7 +7,7 @@ bash scripts/install-deps.sh
 jobs=$(nproc)
 
 echo "== Release build, warnings as errors =="
-cmake -S . -B build-ci -G Ninja -DCMAKE_BUILD_TYPE=Release -DEKFSLAM_WERROR=ON
+cmake -S . -B build-ci -G Ninja -DCMAKE_BUILD_TYPE=Release -DEKFSLAM_WERROR=ON -DEKFSLAM_BUILD_MRPT_COMPARISON=OFF
 cmake --build build-ci -j "$jobs"
 (cd build-ci && ctest --output-on-failure -j "$jobs" --timeout 900)
 
