@@ -23,8 +23,7 @@ using VectorDifference =
 /// Numerical Jacobian of f at x, outputs differenced by `difference` (so an angle
 /// output that wraps between x - h and x + h still differences correctly).
 inline Eigen::MatrixXd numerical_jacobian(const VectorFunction& f, const Eigen::VectorXd& x,
-                                          const VectorDifference& difference,
-                                          double step = 1e-6) {
+                                          const VectorDifference& difference, double step = 1e-6) {
   if (!(step > 0.0) || !std::isfinite(step)) {
     throw std::invalid_argument("numerical_jacobian: step must be positive and finite");
   }
@@ -52,7 +51,8 @@ inline Eigen::MatrixXd numerical_jacobian(const VectorFunction& f, const Eigen::
 inline Eigen::MatrixXd numerical_jacobian(const VectorFunction& f, const Eigen::VectorXd& x,
                                           double step = 1e-6) {
   return numerical_jacobian(
-      f, x, [](const Eigen::VectorXd& a, const Eigen::VectorXd& b) -> Eigen::VectorXd { return a - b; },
+      f, x,
+      [](const Eigen::VectorXd& a, const Eigen::VectorXd& b) -> Eigen::VectorXd { return a - b; },
       step);
 }
 

@@ -112,7 +112,8 @@ Eigen::Matrix3d left_jacobian_inverse(const Eigen::Vector3d& rotation_vector) {
 
 Eigen::Matrix3d exp_times_point_jacobian(const Eigen::Vector3d& rotation_vector,
                                          const Eigen::Vector3d& point) {
-  // exp(r + d) p ~= exp(r) exp(J_r d) p ~= exp(r) (p + (J_r d) x p) = exp(r) p - exp(r) hat(p) J_r d.
+  // exp(r + d) p ~= exp(r) exp(J_r d) p ~= exp(r) (p + (J_r d) x p)
+  //             = exp(r) p - exp(r) hat(p) J_r d.
   return -exp(rotation_vector) * hat(point) * right_jacobian(rotation_vector);
 }
 

@@ -107,7 +107,8 @@ Eigen::Vector3d DiffDriveArcModel::predict(const Eigen::Vector3d& pose, const Ei
   const double theta = arc(1);
   Eigen::RowVector2d J_chord;
   const double D = chord(s, theta, &J_chord);
-  const double heading_gain = chord_heading == ChordHeading::kMidArc ? 0.5 : 0.0;  // d psi / d theta
+  const double heading_gain =
+      chord_heading == ChordHeading::kMidArc ? 0.5 : 0.0;  // d psi / d theta
   const double psi = pose(2) + heading_gain * theta;
   const double c = std::cos(psi);
   const double sn = std::sin(psi);

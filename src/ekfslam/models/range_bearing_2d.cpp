@@ -26,7 +26,7 @@ Eigen::Vector3d RangeBearingSensor::sensor_pose(const Eigen::Vector3d& pose,
                               pose(1) + s * mount(0) + c * mount(1), pose(2) + mount(2));
   if (J_pose) {
     *J_pose << 1.0, 0.0, -s * mount(0) - c * mount(1),  //
-        0.0, 1.0, c * mount(0) - s * mount(1),           //
+        0.0, 1.0, c * mount(0) - s * mount(1),          //
         0.0, 0.0, 1.0;
   }
   return world;

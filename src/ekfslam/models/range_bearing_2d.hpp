@@ -40,8 +40,7 @@ struct RangeBearingSensor {
 
   /// Sensor pose (x, y, heading) in the world for a body pose, heading not wrapped,
   /// with its optional Jacobian with respect to the body pose.
-  Eigen::Vector3d sensor_pose(const Eigen::Vector3d& pose,
-                              Eigen::Matrix3d* J_pose = nullptr) const;
+  Eigen::Vector3d sensor_pose(const Eigen::Vector3d& pose, Eigen::Matrix3d* J_pose = nullptr) const;
 };
 
 }  // namespace ekfslam::models

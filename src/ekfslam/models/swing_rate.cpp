@@ -16,12 +16,12 @@ namespace {
 // The prediction and the partial derivatives everything else is built from.
 struct SwingPrediction {
   SwingState state;
-  Eigen::Vector3d axis;                    // a
-  Eigen::Matrix<double, 3, 2> J_axis;      // da / d(inclination, azimuth)
-  Eigen::Matrix3d swing_rotation;          // R_s = exp(alpha a)
-  Eigen::Matrix3d position_wrt_swing;      // d o_c' / d(alpha a)
-  Eigen::Matrix3d rotation_wrt_swing;      // d r_c' / d(alpha a)
-  Eigen::Matrix3d rotation_wrt_rotation;   // d r_c' / d r_c
+  Eigen::Vector3d axis;                   // a
+  Eigen::Matrix<double, 3, 2> J_axis;     // da / d(inclination, azimuth)
+  Eigen::Matrix3d swing_rotation;         // R_s = exp(alpha a)
+  Eigen::Matrix3d position_wrt_swing;     // d o_c' / d(alpha a)
+  Eigen::Matrix3d rotation_wrt_swing;     // d r_c' / d(alpha a)
+  Eigen::Matrix3d rotation_wrt_rotation;  // d r_c' / d r_c
 };
 
 void require_valid(const SwingState& state, double dt, const char* what) {
@@ -95,7 +95,8 @@ SwingState swing_rate_predict(const SwingState& state, double dt, SwingMatrix* J
     SwingMatrix& J = *J_state;
     J.setIdentity();
     J.block<3, 3>(kCameraPosition, kCameraPosition) = p.swing_rotation;
-    J.block<3, 3>(kCameraPosition, kRotationCentre) = Eigen::Matrix3d::Identity() - p.swing_rotation;
+    J.block<3, 3>(kCameraPosition, kRotationCentre) =
+        Eigen::Matrix3d::Identity() - p.swing_rotation;
     J.block<3, 2>(kCameraPosition, kAxisInclination) = p.position_wrt_swing * swing_wrt_axis_angles;
     J.block<3, 1>(kCameraPosition, kSwingRate) = p.position_wrt_swing * swing_wrt_rate;
     J.block<3, 3>(kCameraRotation, kCameraRotation) = p.rotation_wrt_rotation;
@@ -131,10 +132,12 @@ SwingMatrix swing_rate_process_noise(const SwingState& state, double dt,
       q * dt * dt / 2.0, q * dt;
   Q += G * angle_rate_covariance * G.transpose();
 
-  Q.block<3, 3>(kRotationCentre, kRotationCentre).diagonal().array() += noise.rotation_centre_psd * dt;
+  Q.block<3, 3>(kRotationCentre, kRotationCentre).diagonal().array() +=
+      noise.rotation_centre_psd * dt;
   Q(kAxisInclination, kAxisInclination) += noise.axis_angle_psd * dt;
   Q(kAxisAzimuth, kAxisAzimuth) += noise.axis_angle_psd * dt;
-  Q.block<3, 3>(kCameraPosition, kCameraPosition).diagonal().array() += noise.camera_position_psd * dt;
+  Q.block<3, 3>(kCameraPosition, kCameraPosition).diagonal().array() +=
+      noise.camera_position_psd * dt;
   // A small world-frame rotation d of the camera, exp(d) C', moves r' by J_l^-1(r') d.
   const Eigen::Matrix3d J_l_inverse =
       so3::left_jacobian_inverse(p.state.segment<3>(kCameraRotation));

@@ -1,5 +1,3 @@
-#include "ekfslam/core/so3.hpp"
-
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -9,6 +7,7 @@
 #include <vector>
 
 #include "ekfslam/core/numerical_jacobian.hpp"
+#include "ekfslam/core/so3.hpp"
 
 namespace ekfslam::so3 {
 namespace {
@@ -31,8 +30,8 @@ Eigen::Vector3d random_unit_vector(std::mt19937& rng) {
 // Angles that exercise every branch: exactly 0, the series regions and their
 // switch points (1e-4, 0.1, 0.25), the bulk, and the approach to pi.
 std::vector<double> special_angles() {
-  return {0.0,  1e-15, 1e-12, 1e-9, 1e-7,   9.9e-5, 1.01e-4,   1e-3,      0.0999,
-          0.1001, 0.2499, 0.2501, 0.5, 1.0, 2.0,  3.0,      kPi - 1e-3, kPi - 1e-6, kPi - 1e-9};
+  return {0.0,    1e-15,  1e-12, 1e-9, 1e-7, 9.9e-5, 1.01e-4,    1e-3,       0.0999,    0.1001,
+          0.2499, 0.2501, 0.5,   1.0,  2.0,  3.0,    kPi - 1e-3, kPi - 1e-6, kPi - 1e-9};
 }
 
 Eigen::Vector3d rotation_vector_with_angle(std::mt19937& rng, double angle) {
@@ -71,9 +70,10 @@ TEST(So3, ExpMatchesEigenAngleAxisAndIsARotation) {
   }
   EXPECT_EQ(exp(Eigen::Vector3d::Zero()), Eigen::Matrix3d::Identity());
   // A quarter turn about z sends x to y.
-  EXPECT_LT((exp(Eigen::Vector3d(0, 0, kPi / 2)) * Eigen::Vector3d::UnitX() - Eigen::Vector3d::UnitY())
-                .norm(),
-            1e-15);
+  EXPECT_LT(
+      (exp(Eigen::Vector3d(0, 0, kPi / 2)) * Eigen::Vector3d::UnitX() - Eigen::Vector3d::UnitY())
+          .norm(),
+      1e-15);
 }
 
 TEST(So3, LogInvertsExpOnThePrincipalBranchIncludingNearZeroAndPi) {
@@ -129,7 +129,8 @@ TEST(So3, ExpOfLogReproducesTheRotationAlsoAtExactlyPi) {
 TEST(So3, RightAndLeftJacobiansMatchNumericalDerivatives) {
   std::mt19937 rng(6);
   std::vector<Eigen::Vector3d> rotation_vectors;
-  for (double angle : special_angles()) rotation_vectors.push_back(rotation_vector_with_angle(rng, angle));
+  for (double angle : special_angles())
+    rotation_vectors.push_back(rotation_vector_with_angle(rng, angle));
   for (int trial = 0; trial < kRandomTrials; ++trial) {
     rotation_vectors.push_back(random_rotation_vector(rng, 2.0 * kPi - 0.2));
   }
@@ -142,7 +143,8 @@ TEST(So3, RightAndLeftJacobiansMatchNumericalDerivatives) {
       return log(exp(r + d) * R.transpose());
     };
     const Eigen::VectorXd zero = Eigen::VectorXd::Zero(3);
-    EXPECT_LT(jacobian_error(right_jacobian(r), numerical_jacobian(right, zero)), kJacobianTolerance)
+    EXPECT_LT(jacobian_error(right_jacobian(r), numerical_jacobian(right, zero)),
+              kJacobianTolerance)
         << "r = " << r.transpose();
     EXPECT_LT(jacobian_error(left_jacobian(r), numerical_jacobian(left, zero)), kJacobianTolerance)
         << "r = " << r.transpose();
@@ -154,7 +156,8 @@ TEST(So3, RightAndLeftJacobiansMatchNumericalDerivatives) {
 TEST(So3, JacobianInversesAreInversesAndMatchNumericalDerivatives) {
   std::mt19937 rng(7);
   std::vector<Eigen::Vector3d> rotation_vectors;
-  for (double angle : special_angles()) rotation_vectors.push_back(rotation_vector_with_angle(rng, angle));
+  for (double angle : special_angles())
+    rotation_vectors.push_back(rotation_vector_with_angle(rng, angle));
   for (int trial = 0; trial < kRandomTrials; ++trial) {
     rotation_vectors.push_back(random_rotation_vector(rng, 2.0 * kPi - 0.2));
   }
@@ -193,7 +196,8 @@ TEST(So3, RotatedPointJacobianMatchesNumericalDerivative) {
   std::mt19937 rng(8);
   std::uniform_real_distribution<double> coordinate(-10.0, 10.0);
   std::vector<Eigen::Vector3d> rotation_vectors;
-  for (double angle : special_angles()) rotation_vectors.push_back(rotation_vector_with_angle(rng, angle));
+  for (double angle : special_angles())
+    rotation_vectors.push_back(rotation_vector_with_angle(rng, angle));
   for (int trial = 0; trial < kRandomTrials; ++trial) {
     rotation_vectors.push_back(random_rotation_vector(rng, 3.0 * kPi));
   }

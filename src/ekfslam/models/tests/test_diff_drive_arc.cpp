@@ -1,5 +1,3 @@
-#include "ekfslam/models/diff_drive_arc.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -11,6 +9,7 @@
 
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/core/numerical_jacobian.hpp"
+#include "ekfslam/models/diff_drive_arc.hpp"
 #include "ekfslam/models/unicycle.hpp"
 
 namespace ekfslam::models {
@@ -166,7 +165,8 @@ TEST(DiffDriveArc, DefaultModelIsTheExactArc) {
     EXPECT_LT(pose_difference(by_chord, by_unicycle).norm(), 1e-14) << "trial " << trial;
   }
   // Quarter circle of radius 1 to the left: from the origin facing +x to (1, 1) facing +y.
-  const Eigen::Vector3d quarter = model.predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(kPi / 2, kPi / 2));
+  const Eigen::Vector3d quarter =
+      model.predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(kPi / 2, kPi / 2));
   EXPECT_LT((quarter - Eigen::Vector3d(1.0, 1.0, kPi / 2)).norm(), 1e-15);
 }
 
@@ -174,8 +174,10 @@ TEST(DiffDriveArc, PureTranslationAndPureRotationAgreeInEveryVariant) {
   const Eigen::Vector3d pose(0.3, -0.2, 2.5);
   for (const DiffDriveArcModel& model : all_variants()) {
     const Eigen::Vector3d straight = model.predict(pose, Eigen::Vector2d(0.7, 0.0));
-    EXPECT_LT((straight - Eigen::Vector3d(0.3 + 0.7 * std::cos(2.5), -0.2 + 0.7 * std::sin(2.5), 2.5)).norm(),
-              1e-15);
+    EXPECT_LT(
+        (straight - Eigen::Vector3d(0.3 + 0.7 * std::cos(2.5), -0.2 + 0.7 * std::sin(2.5), 2.5))
+            .norm(),
+        1e-15);
     const Eigen::Vector3d spin = model.predict(pose, Eigen::Vector2d(0.0, 1.5));
     EXPECT_EQ(spin.head<2>(), pose.head<2>());
     EXPECT_NEAR(spin(2), wrap_angle(4.0), 1e-15);
@@ -187,11 +189,13 @@ TEST(DiffDriveArc, JacobiansMatchNumericalInEveryVariant) {
   std::uniform_real_distribution<double> position(-10.0, 10.0);
   std::uniform_real_distribution<double> angle(-kPi, kPi);
   std::uniform_real_distribution<double> distance(-2.0, 2.0);
-  const std::vector<double> special = {0.0, 1e-12, -1e-7, 1e-3, -0.02, 0.49, 0.51, 2 * kFiveDegrees};
+  const std::vector<double> special = {0.0,   1e-12, -1e-7, 1e-3,
+                                       -0.02, 0.49,  0.51,  2 * kFiveDegrees};
   for (const DiffDriveArcModel& model : all_variants()) {
     for (int trial = 0; trial < kTrials; ++trial) {
       const Eigen::Vector3d pose(position(rng), position(rng), angle(rng));
-      double theta = trial % 4 == 0 ? special[static_cast<std::size_t>(trial / 4) % special.size()] : angle(rng);
+      double theta = trial % 4 == 0 ? special[static_cast<std::size_t>(trial / 4) % special.size()]
+                                    : angle(rng);
       // The printed rule is discontinuous at the threshold: keep the difference step off it.
       if (model.chord_length == ChordLength::kSmallRotationRule &&
           std::abs(std::abs(theta) - model.small_rotation_threshold) < 1e-4) {
@@ -201,11 +205,17 @@ TEST(DiffDriveArc, JacobiansMatchNumericalInEveryVariant) {
       Eigen::Matrix3d J_pose;
       Eigen::Matrix<double, 3, 2> J_arc;
       model.predict(pose, arc, &J_pose, &J_arc);
-      const auto of_pose = [&](const Eigen::VectorXd& x) -> Eigen::VectorXd { return model.predict(x, arc); };
-      const auto of_arc = [&](const Eigen::VectorXd& u) -> Eigen::VectorXd { return model.predict(pose, u); };
-      EXPECT_LT(jacobian_error(J_pose, numerical_jacobian(of_pose, pose, pose_difference)), kJacobianTolerance)
+      const auto of_pose = [&](const Eigen::VectorXd& x) -> Eigen::VectorXd {
+        return model.predict(x, arc);
+      };
+      const auto of_arc = [&](const Eigen::VectorXd& u) -> Eigen::VectorXd {
+        return model.predict(pose, u);
+      };
+      EXPECT_LT(jacobian_error(J_pose, numerical_jacobian(of_pose, pose, pose_difference)),
+                kJacobianTolerance)
           << "trial " << trial;
-      EXPECT_LT(jacobian_error(J_arc, numerical_jacobian(of_arc, arc, pose_difference)), kJacobianTolerance)
+      EXPECT_LT(jacobian_error(J_arc, numerical_jacobian(of_arc, arc, pose_difference)),
+                kJacobianTolerance)
           << "trial " << trial << " theta " << theta;
     }
   }
@@ -221,14 +231,17 @@ TEST(DiffDriveArc, NoiseIsProportionalToDistanceAndRotation) {
   EXPECT_EQ(noise.covariance(Eigen::Vector2d::Zero()), Eigen::Matrix2d::Zero());
   // Pure translation: no heading noise at all, as the paper's Q has it.
   EXPECT_EQ(noise.covariance(Eigen::Vector2d(1.0, 0.0))(1, 1), 0.0);
-  EXPECT_THROW((DiffDriveNoise{-0.1, 0.1}.covariance(Eigen::Vector2d(1, 1))), std::invalid_argument);
+  EXPECT_THROW((DiffDriveNoise{-0.1, 0.1}.covariance(Eigen::Vector2d(1, 1))),
+               std::invalid_argument);
 }
 
 TEST(DiffDriveArc, RejectsBadInput) {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const DiffDriveArcModel model;
-  EXPECT_THROW(model.predict(Eigen::Vector3d(nan, 0, 0), Eigen::Vector2d(1, 0)), std::invalid_argument);
-  EXPECT_THROW(model.predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, nan)), std::invalid_argument);
+  EXPECT_THROW(model.predict(Eigen::Vector3d(nan, 0, 0), Eigen::Vector2d(1, 0)),
+               std::invalid_argument);
+  EXPECT_THROW(model.predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, nan)),
+               std::invalid_argument);
   DiffDriveArcModel bad = DiffDriveArcModel::as_printed();
   bad.small_rotation_threshold = -0.1;
   EXPECT_THROW(bad.predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, 0)), std::invalid_argument);

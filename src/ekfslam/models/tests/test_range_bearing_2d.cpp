@@ -1,5 +1,3 @@
-#include "ekfslam/models/range_bearing_2d.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -10,6 +8,7 @@
 
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/core/numerical_jacobian.hpp"
+#include "ekfslam/models/range_bearing_2d.hpp"
 
 namespace ekfslam::models {
 namespace {
@@ -81,8 +80,10 @@ TEST(RangeBearing2d, KnownGeometry) {
 TEST(RangeBearing2d, BearingIsWrappedAndResidualWrapsAcrossPi) {
   RangeBearingSensor sensor;
   // Landmarks just either side of straight behind: bearings near +pi and -pi.
-  const Eigen::Vector2d left = sensor.observe(Eigen::Vector3d::Zero(), Eigen::Vector2d(-10.0, 1e-3));
-  const Eigen::Vector2d right = sensor.observe(Eigen::Vector3d::Zero(), Eigen::Vector2d(-10.0, -1e-3));
+  const Eigen::Vector2d left =
+      sensor.observe(Eigen::Vector3d::Zero(), Eigen::Vector2d(-10.0, 1e-3));
+  const Eigen::Vector2d right =
+      sensor.observe(Eigen::Vector3d::Zero(), Eigen::Vector2d(-10.0, -1e-3));
   EXPECT_NEAR(left(1), kPi - 1e-4, 1e-12);
   EXPECT_NEAR(right(1), -kPi + 1e-4, 1e-12);
   // Heading far outside (-pi, pi] still gives a wrapped bearing.
@@ -92,8 +93,8 @@ TEST(RangeBearing2d, BearingIsWrappedAndResidualWrapsAcrossPi) {
   const Eigen::Vector2d residual = RangeBearingSensor::residual(left, right);
   EXPECT_NEAR(residual(0), 0.0, 1e-15);
   EXPECT_NEAR(residual(1), -2e-4, 1e-12);  // the short way through pi, not ~2 pi
-  EXPECT_NEAR(RangeBearingSensor::residual(Eigen::Vector2d(2, 0.1), Eigen::Vector2d(1.5, -0.2))(1), 0.3,
-              1e-15);
+  EXPECT_NEAR(RangeBearingSensor::residual(Eigen::Vector2d(2, 0.1), Eigen::Vector2d(1.5, -0.2))(1),
+              0.3, 1e-15);
 }
 
 TEST(RangeBearing2d, ObserveJacobiansMatchNumerical) {
@@ -109,11 +110,12 @@ TEST(RangeBearing2d, ObserveJacobiansMatchNumerical) {
     const auto of_landmark = [&](const Eigen::VectorXd& landmark) -> Eigen::VectorXd {
       return scene.sensor.observe(scene.pose, landmark);
     };
-    EXPECT_LT(jacobian_error(J_pose, numerical_jacobian(of_pose, scene.pose, measurement_difference)),
-              kJacobianTolerance)
+    EXPECT_LT(
+        jacobian_error(J_pose, numerical_jacobian(of_pose, scene.pose, measurement_difference)),
+        kJacobianTolerance)
         << "trial " << trial;
-    EXPECT_LT(jacobian_error(J_landmark,
-                             numerical_jacobian(of_landmark, scene.landmark, measurement_difference)),
+    EXPECT_LT(jacobian_error(J_landmark, numerical_jacobian(of_landmark, scene.landmark,
+                                                            measurement_difference)),
               kJacobianTolerance)
         << "trial " << trial;
   }
@@ -148,7 +150,8 @@ TEST(RangeBearing2d, InverseRoundTripsWithObserveAndJacobiansAreConsistent) {
     const RandomScene scene = random_scene(rng);
     Eigen::Matrix<double, 2, 3> H_pose;
     Eigen::Matrix2d H_landmark;
-    const Eigen::Vector2d z = scene.sensor.observe(scene.pose, scene.landmark, &H_pose, &H_landmark);
+    const Eigen::Vector2d z =
+        scene.sensor.observe(scene.pose, scene.landmark, &H_pose, &H_landmark);
     Eigen::Matrix<double, 2, 3> G_pose;
     Eigen::Matrix2d G_z;
     const Eigen::Vector2d landmark = scene.sensor.inverse(scene.pose, z, &G_pose, &G_z);
@@ -160,7 +163,8 @@ TEST(RangeBearing2d, InverseRoundTripsWithObserveAndJacobiansAreConsistent) {
 
     // And the other way round: a random measurement survives inverse then observe.
     const Eigen::Vector2d z_random(range(rng), bearing(rng));
-    const Eigen::Vector2d z_back = scene.sensor.observe(scene.pose, scene.sensor.inverse(scene.pose, z_random));
+    const Eigen::Vector2d z_back =
+        scene.sensor.observe(scene.pose, scene.sensor.inverse(scene.pose, z_random));
     EXPECT_NEAR(z_back(0), z_random(0), 1e-12 * (1.0 + scene.pose.head<2>().norm()));
     EXPECT_NEAR(RangeBearingSensor::residual(z_back, z_random)(1), 0.0,
                 1e-12 * (1.0 + scene.pose.head<2>().norm()) / z_random(0));
@@ -178,7 +182,8 @@ TEST(RangeBearing2d, RejectsCoincidentLandmarkBadRangeAndNonFiniteInput) {
   EXPECT_THROW(sensor.inverse(pose, Eigen::Vector2d(0.0, 0.3)), std::invalid_argument);
   EXPECT_THROW(sensor.inverse(pose, Eigen::Vector2d(-1.0, 0.3)), std::invalid_argument);
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  EXPECT_THROW(sensor.observe(Eigen::Vector3d(nan, 0, 0), Eigen::Vector2d(1, 1)), std::invalid_argument);
+  EXPECT_THROW(sensor.observe(Eigen::Vector3d(nan, 0, 0), Eigen::Vector2d(1, 1)),
+               std::invalid_argument);
   EXPECT_THROW(sensor.inverse(pose, Eigen::Vector2d(1.0, nan)), std::invalid_argument);
   try {
     sensor.observe(pose, at_sensor);

@@ -1,5 +1,3 @@
-#include "ekfslam/models/swing_rate.hpp"
-
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
@@ -12,6 +10,7 @@
 #include "ekfslam/core/numerical_jacobian.hpp"
 #include "ekfslam/core/so3.hpp"
 #include "ekfslam/models/relative_point_3d.hpp"
+#include "ekfslam/models/swing_rate.hpp"
 
 namespace ekfslam::models {
 namespace {
@@ -36,7 +35,8 @@ SwingState random_state(std::mt19937& rng) {
   std::uniform_real_distribution<double> azimuth(-kPi, kPi);
   std::uniform_real_distribution<double> rate(-1.0, 1.0);
   SwingState x;
-  x.segment<3>(kRotationCentre) = Eigen::Vector3d(coordinate(rng), coordinate(rng), coordinate(rng));
+  x.segment<3>(kRotationCentre) =
+      Eigen::Vector3d(coordinate(rng), coordinate(rng), coordinate(rng));
   x.segment<3>(kCameraPosition) =
       centre(x) + Eigen::Vector3d(coordinate(rng), coordinate(rng), coordinate(rng));
   x.segment<3>(kCameraRotation) =
@@ -66,10 +66,12 @@ TEST(SwingRate, AxisDirectionConventionAndRoundTrip) {
     const auto direction = [](const Eigen::VectorXd& ia) -> Eigen::VectorXd {
       return swing_axis_direction(ia(0), ia(1));
     };
-    EXPECT_LT(jacobian_error(J, numerical_jacobian(direction, Eigen::Vector2d(inc, az))), kJacobianTolerance);
+    EXPECT_LT(jacobian_error(J, numerical_jacobian(direction, Eigen::Vector2d(inc, az))),
+              kJacobianTolerance);
   }
   // The rendered sample's axis (axis.txt): inclination ~117 degrees, azimuth ~ -89.5.
-  const Eigen::Vector2d sample = swing_axis_angles(Eigen::Vector3d(0.007482161, -0.891554566, -0.452851492));
+  const Eigen::Vector2d sample =
+      swing_axis_angles(Eigen::Vector3d(0.007482161, -0.891554566, -0.452851492));
   EXPECT_NEAR(sample(0), std::acos(-0.452851492), 1e-9);
   EXPECT_NEAR(sample(1), std::atan2(-0.891554566, 0.007482161), 1e-12);
   EXPECT_THROW(swing_axis_angles(Eigen::Vector3d::Zero()), std::invalid_argument);
@@ -124,9 +126,12 @@ TEST(SwingRate, RigidMotionAboutTheAxis) {
     EXPECT_NEAR(std::remainder(swept - x(kSwingRate) * dt, 2.0 * kPi), 0.0, 1e-11);
     // The camera turns with the house: anything fixed to the house (the centre and
     // a point up the axis) looks the same from the camera before and after.
-    for (const Eigen::Vector3d& fixed : {Eigen::Vector3d(centre(x)), Eigen::Vector3d(centre(x) + 2.0 * axis)}) {
-      const Eigen::Vector3d seen_before = relative_point_observe(camera_position(x), camera_rotation(x), fixed);
-      const Eigen::Vector3d seen_after = relative_point_observe(camera_position(next), camera_rotation(next), fixed);
+    for (const Eigen::Vector3d& fixed :
+         {Eigen::Vector3d(centre(x)), Eigen::Vector3d(centre(x) + 2.0 * axis)}) {
+      const Eigen::Vector3d seen_before =
+          relative_point_observe(camera_position(x), camera_rotation(x), fixed);
+      const Eigen::Vector3d seen_after =
+          relative_point_observe(camera_position(next), camera_rotation(next), fixed);
       EXPECT_LT((seen_after - seen_before).norm(), 1e-12) << "trial " << trial;
     }
     EXPECT_LE(camera_rotation(next).norm(), kPi + 1e-12);
@@ -179,7 +184,8 @@ TEST(SwingRate, JacobianMatchesNumerical) {
     const auto f = [&](const Eigen::VectorXd& state) -> Eigen::VectorXd {
       return swing_rate_predict(SwingState(state), dt);
     };
-    EXPECT_LT(jacobian_error(J, numerical_jacobian(f, x)), kJacobianTolerance) << "trial " << tested;
+    EXPECT_LT(jacobian_error(J, numerical_jacobian(f, x)), kJacobianTolerance)
+        << "trial " << tested;
     ++tested;
   }
 }
@@ -251,7 +257,8 @@ TEST(SwingRate, ProcessNoiseMatchesTheJacobianOfTheSweptAngle) {
 TEST(SwingRate, RejectsBadInput) {
   SwingState x = SwingState::Zero();
   EXPECT_THROW(swing_rate_predict(x, -1.0), std::invalid_argument);
-  EXPECT_THROW(swing_rate_predict(x, std::numeric_limits<double>::infinity()), std::invalid_argument);
+  EXPECT_THROW(swing_rate_predict(x, std::numeric_limits<double>::infinity()),
+               std::invalid_argument);
   x(kSwingRate) = std::numeric_limits<double>::quiet_NaN();
   EXPECT_THROW(swing_rate_predict(x, 0.1), std::invalid_argument);
   x(kSwingRate) = 0.0;

@@ -1,5 +1,3 @@
-#include "ekfslam/models/unicycle.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -11,6 +9,7 @@
 
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/core/numerical_jacobian.hpp"
+#include "ekfslam/models/unicycle.hpp"
 
 namespace ekfslam::models {
 namespace {
@@ -34,8 +33,8 @@ Eigen::Vector3d textbook_arc(const Eigen::Vector3d& pose, double v, double omega
 
 // Turn rates that probe the straight-line limit and the series switch at |omega dt| = 0.5.
 std::vector<double> special_turn_angles() {
-  return {0.0,  1e-300, -1e-300, 1e-15, -1e-12, 1e-8,  -1e-6, 1e-4, 0.01,
-          0.4999999999, 0.5, 0.5000000001, -0.4999999999, -0.5000000001, 1.0, 3.0, -6.0};
+  return {0.0,          1e-300, -1e-300,      1e-15,         -1e-12,        1e-8, -1e-6, 1e-4, 0.01,
+          0.4999999999, 0.5,    0.5000000001, -0.4999999999, -0.5000000001, 1.0,  3.0,   -6.0};
 }
 
 TEST(Unicycle, StraightLineWhenNotTurning) {
@@ -53,7 +52,8 @@ TEST(Unicycle, StraightLineWhenNotTurning) {
 TEST(Unicycle, ArcGeometry) {
   // Half a circle of radius v/omega = 2 turning left from the origin facing +x:
   // ends at (0, 4) facing -x.
-  const Eigen::Vector3d half = unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1.0, 0.5), 2.0 * kPi);
+  const Eigen::Vector3d half =
+      unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1.0, 0.5), 2.0 * kPi);
   EXPECT_NEAR(half(0), 0.0, 1e-14);
   EXPECT_NEAR(half(1), 4.0, 1e-14);
   EXPECT_NEAR(std::abs(half(2)), kPi, 1e-14);
@@ -114,7 +114,8 @@ TEST(Unicycle, ContinuousAcrossZeroTurnRateAndTheSeriesSwitch) {
   const double dt = 1.0;
   // Across omega = 0 the model is smooth: f(omega) = f(0) + J_omega(0) omega + O(omega^2).
   Eigen::Matrix<double, 3, 2> J_control_at_zero;
-  const Eigen::Vector3d at_zero = unicycle_predict(pose, Eigen::Vector2d(v, 0.0), dt, nullptr, &J_control_at_zero);
+  const Eigen::Vector3d at_zero =
+      unicycle_predict(pose, Eigen::Vector2d(v, 0.0), dt, nullptr, &J_control_at_zero);
   for (double omega : {1e-12, -1e-12, 1e-9, -1e-9, 1e-6, -1e-6}) {
     const Eigen::Vector3d near_zero = unicycle_predict(pose, Eigen::Vector2d(v, omega), dt);
     const Eigen::Vector3d linearized = at_zero + J_control_at_zero.col(1) * omega;
@@ -149,8 +150,9 @@ TEST(Unicycle, JacobiansMatchNumerical) {
     const Eigen::Vector3d pose(position(rng), position(rng), angle(rng));
     const double dt = duration(rng);
     // Every third trial at a special turn angle omega dt, the rest random.
-    const double omega = trial % 3 == 0 ? turn_angles[static_cast<std::size_t>(trial / 3) % turn_angles.size()] / dt
-                                        : rate(rng);
+    const double omega =
+        trial % 3 == 0 ? turn_angles[static_cast<std::size_t>(trial / 3) % turn_angles.size()] / dt
+                       : rate(rng);
     const Eigen::Vector2d control(speed(rng), omega);
     Eigen::Matrix3d J_pose;
     Eigen::Matrix<double, 3, 2> J_control;
@@ -161,7 +163,8 @@ TEST(Unicycle, JacobiansMatchNumerical) {
     const auto of_control = [&](const Eigen::VectorXd& u) -> Eigen::VectorXd {
       return unicycle_predict(pose, u, dt);
     };
-    EXPECT_LT(jacobian_error(J_pose, numerical_jacobian(of_pose, pose, pose_difference)), kJacobianTolerance)
+    EXPECT_LT(jacobian_error(J_pose, numerical_jacobian(of_pose, pose, pose_difference)),
+              kJacobianTolerance)
         << "trial " << trial << " omega " << omega;
     EXPECT_LT(jacobian_error(J_control, numerical_jacobian(of_control, control, pose_difference)),
               kJacobianTolerance)
@@ -173,21 +176,28 @@ TEST(Unicycle, ZeroDurationChangesNothingButTheWrap) {
   Eigen::Matrix3d J_pose;
   Eigen::Matrix<double, 3, 2> J_control;
   const Eigen::Vector3d pose(1.0, 2.0, 3.0);
-  const Eigen::Vector3d next = unicycle_predict(pose, Eigen::Vector2d(5.0, 1.0), 0.0, &J_pose, &J_control);
+  const Eigen::Vector3d next =
+      unicycle_predict(pose, Eigen::Vector2d(5.0, 1.0), 0.0, &J_pose, &J_control);
   EXPECT_EQ(next, pose);
   EXPECT_EQ(J_pose, Eigen::Matrix3d::Identity());
   EXPECT_EQ(J_control, (Eigen::Matrix<double, 3, 2>::Zero()));
-  EXPECT_NEAR(unicycle_predict(Eigen::Vector3d(0, 0, 3.0 * kPi), Eigen::Vector2d::Zero(), 0.0)(2), kPi, 1e-15);
+  EXPECT_NEAR(unicycle_predict(Eigen::Vector3d(0, 0, 3.0 * kPi), Eigen::Vector2d::Zero(), 0.0)(2),
+              kPi, 1e-15);
 }
 
 TEST(Unicycle, RejectsBadInput) {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const double inf = std::numeric_limits<double>::infinity();
-  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, 0), -0.1), std::invalid_argument);
-  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, 0), nan), std::invalid_argument);
-  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, 0), inf), std::invalid_argument);
-  EXPECT_THROW(unicycle_predict(Eigen::Vector3d(0, nan, 0), Eigen::Vector2d(1, 0), 0.1), std::invalid_argument);
-  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(inf, 0), 0.1), std::invalid_argument);
+  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, 0), -0.1),
+               std::invalid_argument);
+  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, 0), nan),
+               std::invalid_argument);
+  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(1, 0), inf),
+               std::invalid_argument);
+  EXPECT_THROW(unicycle_predict(Eigen::Vector3d(0, nan, 0), Eigen::Vector2d(1, 0), 0.1),
+               std::invalid_argument);
+  EXPECT_THROW(unicycle_predict(Eigen::Vector3d::Zero(), Eigen::Vector2d(inf, 0), 0.1),
+               std::invalid_argument);
 }
 
 }  // namespace
