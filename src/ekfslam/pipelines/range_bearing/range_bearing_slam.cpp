@@ -5,6 +5,9 @@
 #include "ekfslam/models/unicycle.hpp"
 
 #include <Eigen/Cholesky>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
 
 namespace ekfslam::pipelines {
 
@@ -149,6 +152,275 @@ ScanStatistics RangeBearingSlam::observe_known(const std::vector<RangeBearingRea
     wrap_heading();
   }
   return stats;
+}
+
+// ---------------------------------------------------------------------------
+// Unknown correspondences.
+
+void RangeBearingSlam::place_reading(const Eigen::Vector2d& range_bearing,
+                                     Eigen::Vector2d& position, Eigen::Matrix2d& covariance) const {
+  Eigen::Matrix<double, 2, 3> G_pose;
+  Eigen::Matrix2d G_z;
+  position = config_.sensor.inverse(filter_.platform_mean(), range_bearing, &G_pose, &G_z);
+  covariance = G_pose * filter_.platform_covariance() * G_pose.transpose() +
+               G_z * noise_for(range_bearing) * G_z.transpose();
+}
+
+LandmarkId RangeBearingSlam::allocate_id() {
+  while (filter_.has_landmark(next_id_)) ++next_id_;
+  return next_id_++;
+}
+
+ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector2d>& readings,
+                                                 AssociationMethod method) {
+  ++scan_;
+  const auto start = std::chrono::steady_clock::now();
+  ScanStatistics stats;
+  const std::size_t n = readings.size();
+  stats.assigned.assign(n, -1);
+  stats.tentative_ids.assign(n, -1);
+  const double gate = chi_square_quantile(config_.gate_probability, 2.0);
+
+  // 1. Candidates: mapped landmarks near the footprint (a Euclidean pre-selection,
+  //    O(landmarks) cheap tests, so a map of hundreds costs little), and which of
+  //    them the sensor should see (prediction inside the footprint shrunk by 2 sigma).
+  const Eigen::Vector3d sensor = config_.sensor.sensor_pose(filter_.platform_mean());
+  const double half_fov = 0.5 * config_.field_of_view;
+  const bool full_circle = config_.field_of_view >= 2.0 * std::numbers::pi;
+  const bool footprint_known = std::isfinite(config_.max_range) || !full_circle;
+  std::vector<LandmarkId> candidates;
+  std::vector<LandmarkId> expected;  // predicted in view
+  for (const LandmarkSlot& slot : filter_.landmarks()) {
+    const Eigen::Vector2d relative = filter_.mean().segment<2>(slot.offset) - sensor.head<2>();
+    const double distance = relative.norm();
+    if (distance > config_.max_range + config_.candidate_margin) continue;
+    if (distance <= 10.0 * models::RangeBearingSensor::kMinimumRange) continue;
+    const double bearing = wrap_angle(std::atan2(relative.y(), relative.x()) - sensor.z());
+    if (!full_circle) {
+      const double slack = distance > config_.candidate_margin
+                               ? std::asin(config_.candidate_margin / distance)
+                               : std::numbers::pi;
+      if (std::abs(bearing) > half_fov + slack) continue;
+    }
+    candidates.push_back(slot.id);
+    if (!footprint_known) continue;
+    const Eigen::Vector2d predicted(distance, bearing);
+    const Eigen::Matrix2d S = filter_.innovation_covariance(linearize(slot.id, predicted));
+    const double sigma_range = std::sqrt(S(0, 0));
+    const double sigma_bearing = std::sqrt(S(1, 1));
+    if (distance + 2.0 * sigma_range <= config_.max_range &&
+        (full_circle || std::abs(bearing) + 2.0 * sigma_bearing <= half_fov)) {
+      expected.push_back(slot.id);
+    }
+  }
+
+  // 2. Individual compatibility, then the association proper.
+  std::vector<Eigen::Vector2d> placed(n);
+  if (std::isfinite(config_.association_radius)) {
+    for (std::size_t i = 0; i < n; ++i) {
+      placed[i] = config_.sensor.inverse(filter_.platform_mean(), readings[i]);
+    }
+  }
+  association::CompatibilityOptions options;
+  options.gate_probability = config_.gate_probability;
+  options.max_candidates_per_reading = config_.max_candidates_per_reading;
+  if (std::isfinite(config_.association_radius)) {
+    const double r2 = config_.association_radius * config_.association_radius;
+    options.pair_filter = [&](std::size_t i, LandmarkId id) {
+      return (filter_.mean().segment<2>(filter_.landmark(id).offset) - placed[i]).squaredNorm() <=
+             r2;
+    };
+  }
+  const association::LinearizeFunction linearize_pair =
+      [&](std::size_t i, LandmarkId id) -> std::optional<LinearizedObservation> {
+    return linearize(id, readings[i]);
+  };
+  const association::CompatibilityTable table =
+      association::individual_compatibility(filter_, n, candidates, linearize_pair, options);
+  const association::Association chosen =
+      association::associate(filter_, table, method, config_.jcbb);
+  stats.pairs_tested = table.pairs_tested;
+  stats.association_nodes = chosen.nodes;
+  stats.association_complete = chosen.complete;
+  stats.association_seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  // 3. Updates.
+  std::unordered_map<LandmarkId, int> detected;
+  if (config_.batch_update) {
+    if (chosen.pairings > 0) {
+      filter_.update(association::stack_pairings(table, chosen), config_.covariance_form);
+      wrap_heading();
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      if (chosen.candidate_of_reading[i] < 0) continue;
+      stats.assigned[i] = chosen.landmark_of_reading[i];
+      stats.nis_sum += chosen.chosen(table, i).distance_squared;
+      ++stats.updated;
+      ++detected[stats.assigned[i]];
+    }
+  } else {
+    for (std::size_t i = 0; i < n; ++i) {
+      const LandmarkId id = chosen.landmark_of_reading[i];
+      if (id == association::kNoLandmark) continue;
+      // Re-linearised at the mean the previous readings of the scan left.
+      const PreparedUpdate prepared = filter_.prepare_update(linearize(id, readings[i]));
+      if (!(prepared.mahalanobis_squared <= gate)) {
+        ++stats.rejected;  // paired at the prior, incompatible after the scan's other readings
+        continue;
+      }
+      filter_.apply_update(prepared, config_.covariance_form);
+      wrap_heading();
+      stats.assigned[i] = id;
+      stats.nis_sum += prepared.mahalanobis_squared;
+      ++stats.updated;
+      ++detected[id];
+    }
+  }
+
+  // 4. Seldom-seen removal, judged on the scans in which a landmark should have been seen.
+  if (footprint_known) {
+    for (const LandmarkId id : expected) {
+      Visibility& v = visibility_[id];
+      ++v.visible;
+      if (detected.contains(id)) ++v.detected;
+    }
+    for (const auto& [id, count] : detected) {
+      if (std::find(expected.begin(), expected.end(), id) == expected.end()) {
+        Visibility& v = visibility_[id];  // seen although predicted just outside the footprint
+        ++v.visible;
+        ++v.detected;
+      }
+    }
+    if (config_.detection_min_visible > 0) {
+      for (const LandmarkId id : expected) {
+        const Visibility& v = visibility_[id];
+        if (v.visible < config_.detection_min_visible) continue;
+        if (static_cast<double>(v.detected) >= config_.min_detection_ratio * v.visible) continue;
+        filter_.remove_landmark(id);
+        visibility_.erase(id);
+        stats.removed_ids.push_back(id);
+        ++stats.removed;
+      }
+    }
+  }
+
+  // ... and probation: landmarks new to the map must be re-observed soon.
+  if (config_.probation_scans > 0) {
+    std::vector<Probation> kept;
+    for (Probation p : probation_) {
+      if (!filter_.has_landmark(p.id)) continue;
+      if (detected.contains(p.id)) ++p.detections;
+      if (p.detections >= config_.probation_min_detections) continue;  // passed
+      if (scan_ - p.mapped_scan < config_.probation_scans) {
+        kept.push_back(p);
+        continue;
+      }
+      filter_.remove_landmark(p.id);
+      visibility_.erase(p.id);
+      stats.removed_ids.push_back(p.id);
+      ++stats.removed;
+    }
+    probation_.swap(kept);
+  }
+
+  // 5. Readings with no compatible mapped landmark: the tentative stage. Readings
+  //    compatible with one but left unpaired are ambiguous and dropped.
+  std::vector<std::size_t> fresh;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (chosen.candidate_of_reading[i] >= 0) continue;
+    if (table.has_candidate(i)) {
+      ++stats.ambiguous;
+      ++stats.rejected;
+      continue;
+    }
+    fresh.push_back(i);
+  }
+  handle_new_readings(readings, fresh, gate, stats);
+  return stats;
+}
+
+void RangeBearingSlam::handle_new_readings(const std::vector<Eigen::Vector2d>& readings,
+                                           const std::vector<std::size_t>& fresh, double gate,
+                                           ScanStatistics& stats) {
+  // Tentatives too old to be confirmed go first.
+  std::erase_if(tentatives_, [&](const TentativeLandmark& t) {
+    return scan_ - t.first_scan >= config_.tentative_window;
+  });
+  // Placements from the updated pose, and every gated (reading, tentative) pair.
+  std::vector<Eigen::Vector2d> position(fresh.size());
+  std::vector<Eigen::Matrix2d> covariance(fresh.size());
+  struct Pair {
+    double d2;
+    std::size_t k;  // index into fresh
+    std::size_t t;  // index into tentatives_
+  };
+  std::vector<Pair> pairs;
+  for (std::size_t k = 0; k < fresh.size(); ++k) {
+    place_reading(readings[fresh[k]], position[k], covariance[k]);
+    for (std::size_t t = 0; t < tentatives_.size(); ++t) {
+      // The placements share the pose error, so the summed covariance over-states
+      // their difference's spread: a lenient test, the safe side for a real landmark.
+      const Eigen::Vector2d difference = position[k] - tentatives_[t].position;
+      const double d2 =
+          difference.dot((covariance[k] + tentatives_[t].covariance).ldlt().solve(difference));
+      if (d2 <= gate) pairs.push_back({d2, k, t});
+    }
+  }
+  // One reading per tentative, nearest first.
+  std::stable_sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.d2 < b.d2; });
+  std::vector<int> tentative_of(fresh.size(), -1);
+  std::vector<char> tentative_taken(tentatives_.size(), 0);
+  for (const Pair& p : pairs) {
+    if (tentative_of[p.k] >= 0 || tentative_taken[p.t]) continue;
+    tentative_of[p.k] = static_cast<int>(p.t);
+    tentative_taken[p.t] = 1;
+  }
+  std::vector<char> confirmed(tentatives_.size(), 0);
+  const std::size_t existing = tentatives_.size();
+  for (std::size_t k = 0; k < fresh.size(); ++k) {
+    const std::size_t i = fresh[k];
+    if (tentative_of[k] < 0) {
+      TentativeLandmark t;
+      t.id = allocate_id();
+      t.position = position[k];
+      t.covariance = covariance[k];
+      t.first_scan = t.last_scan = scan_;
+      stats.tentative_ids[i] = t.id;
+      if (config_.confirmations_to_initialize <= 1) {
+        initialize_landmark(t.id, readings[i]);
+        probation_.push_back({t.id, scan_, 0});
+        stats.initialized_ids.push_back(t.id);
+        ++stats.initialized;
+        continue;
+      }
+      tentatives_.push_back(t);
+      ++stats.tentative;
+      continue;
+    }
+    const auto t_index = static_cast<std::size_t>(tentative_of[k]);
+    TentativeLandmark& t = tentatives_[t_index];
+    t.position = position[k];
+    t.covariance = covariance[k];
+    t.last_scan = scan_;
+    stats.tentative_ids[i] = t.id;
+    if (++t.agreeing < config_.confirmations_to_initialize) {
+      ++stats.tentative;
+      continue;
+    }
+    initialize_landmark(t.id, readings[i]);
+    probation_.push_back({t.id, scan_, 0});
+    stats.initialized_ids.push_back(t.id);
+    ++stats.initialized;
+    confirmed[t_index] = 1;
+  }
+  std::vector<TentativeLandmark> kept;
+  kept.reserve(tentatives_.size());
+  for (std::size_t t = 0; t < tentatives_.size(); ++t) {
+    if (t < existing && confirmed[t]) continue;
+    kept.push_back(tentatives_[t]);
+  }
+  tentatives_.swap(kept);
 }
 
 }  // namespace ekfslam::pipelines

@@ -3,10 +3,14 @@
 // The machinery the MRCLAM, Victoria Park, laser-camera and ceiling systems share.
 
 #include <Eigen/Core>
+#include <cstddef>
 #include <functional>
+#include <limits>
+#include <numbers>
 #include <unordered_map>
 #include <vector>
 
+#include "ekfslam/association/associate.hpp"
 #include "ekfslam/core/ekf_slam.hpp"
 #include "ekfslam/models/range_bearing_2d.hpp"
 
@@ -39,10 +43,53 @@ struct RangeBearingSlamConfig {
   /// removed and re-enters through the confirmation stage. 0 never removes.
   int max_consecutive_rejections = 5;
   /// One batched update per scan instead of one update per reading.
+  /// observe_unknown: the scan's pairings are linearised once at the prior mean and
+  /// fused in one update; sequential (the default) re-linearises each reading after
+  /// the previous one, which measured slightly more accurate on the simulator (see
+  /// the pipeline tests), so it stays the default for both.
   bool batch_update = false;
   CovarianceUpdateForm covariance_form = CovarianceUpdateForm::kStandard;
   models::RangeBearingSensor sensor;  ///< mount offset of the sensor on the body
+
+  // ---- Unknown correspondences (observe_unknown) ----
+  // `gate_probability` is the individual-compatibility gate; `confirmations_to_initialize`
+  // the agreeing readings a tentative landmark needs before it enters the map.
+  /// The sensor's footprint: which mapped landmarks are candidates for a reading and
+  /// which are expected to be seen. With an infinite range and a full circle every
+  /// landmark is a candidate and the seldom-seen removal is off (nothing is ever
+  /// predicted out of view).
+  double max_range = std::numeric_limits<double>::infinity();  ///< m
+  double field_of_view = 2.0 * std::numbers::pi;                ///< rad, centred on the sensor heading
+  /// Mapped landmarks up to this far (m) outside the footprint are still candidates,
+  /// for the pose and map errors.
+  double candidate_margin = 3.0;
+  /// Pre-filter: a (reading, landmark) pair is scored only if the reading, placed in
+  /// the map from the current pose, lies within this distance (m) of the landmark's
+  /// mean. Infinite = off; the footprint pre-selection above is usually enough.
+  double association_radius = std::numeric_limits<double>::infinity();
+  /// Keep at most this many candidates per reading, the most compatible (0 = all).
+  std::size_t max_candidates_per_reading = 0;
+  /// JCBB: probability of the joint chi-square test (2k dof) and the node cap.
+  association::JcbbOptions jcbb;
+  /// A tentative landmark must gather `confirmations_to_initialize` agreeing readings
+  /// within this many scans of its first reading, or it is dropped as clutter.
+  int tentative_window = 10;
+  /// Seldom-seen removal: once a mapped landmark has been predicted inside the
+  /// footprint (shrunk by 2 sigma) in `detection_min_visible` scans since it entered
+  /// the map, it is removed if readings were associated to it in fewer than
+  /// `min_detection_ratio` of them: clutter that slipped through the confirmation
+  /// stage, or a duplicate. 0 disables.
+  int detection_min_visible = 10;
+  double min_detection_ratio = 0.3;
+  /// Probation: a landmark that got fewer than `probation_min_detections` associated
+  /// readings in its first `probation_scans` scans in the map is removed, whether or
+  /// not it was predicted visible (clutter placed where the footprint test never
+  /// looks again, e.g. at the edge of the field of view). 0 disables.
+  int probation_scans = 30;
+  int probation_min_detections = 2;
 };
+
+using association::AssociationMethod;
 
 /// What one scan did to the filter.
 struct ScanStatistics {
@@ -52,6 +99,33 @@ struct ScanStatistics {
   int tentative = 0;    ///< readings held for a landmark not yet confirmed
   int removed = 0;      ///< landmarks dropped after repeated rejections
   double nis_sum = 0.0; ///< sum of the accepted readings' NIS (2 dof each)
+
+  // Filled by observe_unknown only; the vectors have one entry per reading.
+  /// The mapped landmark the reading updated; -1 if none (new, tentative or rejected).
+  std::vector<LandmarkId> assigned;
+  /// The tentative landmark the reading started or agreed with, which keeps its id
+  /// once it enters the map (also set for the reading that makes it enter); -1 if none.
+  std::vector<LandmarkId> tentative_ids;
+  std::vector<LandmarkId> initialized_ids;  ///< landmarks that entered the map this scan
+  std::vector<LandmarkId> removed_ids;      ///< landmarks removed this scan
+  /// Readings individually compatible with a mapped landmark but left unpaired by the
+  /// association (counted in `rejected` too): kept out of the new-landmark stage so
+  /// they cannot duplicate a mapped landmark.
+  int ambiguous = 0;
+  std::size_t pairs_tested = 0;       ///< (reading, landmark) pairs scored
+  std::size_t association_nodes = 0;  ///< JCBB nodes visited
+  bool association_complete = true;   ///< false if JCBB hit its node cap
+  double association_seconds = 0.0;   ///< wall time of candidate selection + association
+};
+
+/// A landmark seen but not yet confirmed by observe_unknown.
+struct TentativeLandmark {
+  LandmarkId id = -1;  ///< the id it will have in the map
+  Eigen::Vector2d position = Eigen::Vector2d::Zero();      ///< placement of its latest reading
+  Eigen::Matrix2d covariance = Eigen::Matrix2d::Zero();    ///< of that placement
+  int agreeing = 1;     ///< readings so far, the first included
+  long first_scan = 0;  ///< observe_unknown scan counter at its first reading
+  long last_scan = 0;
 };
 
 class RangeBearingSlam {
@@ -67,6 +141,25 @@ class RangeBearingSlam {
   /// Fuses a scan with known correspondences: known landmarks are updated (gated),
   /// unseen ones initialised through the inverse observation model.
   ScanStatistics observe_known(const std::vector<RangeBearingReading>& readings);
+
+  /// Fuses a scan with unknown correspondences (readings are (range, bearing)):
+  ///  1. candidates: mapped landmarks within the footprint plus `candidate_margin`,
+  ///     optionally pre-filtered by `association_radius`;
+  ///  2. individual compatibility (gate_probability, 2 dof) and `method` choose the
+  ///     pairings; paired readings update their landmarks (sequentially or batched);
+  ///  3. readings with no compatible mapped landmark go to the tentative stage: a
+  ///     tentative landmark enters the map after `confirmations_to_initialize`
+  ///     agreeing readings within `tentative_window` scans; readings compatible with
+  ///     a mapped landmark but left unpaired are rejected (`ambiguous`);
+  ///  4. landmarks seldom associated while predicted visible are removed.
+  /// Landmark ids are allocated here (0, 1, ...); do not mix with observe_known ids.
+  ScanStatistics observe_unknown(const std::vector<Eigen::Vector2d>& readings,
+                                 AssociationMethod method = AssociationMethod::kJcbb);
+
+  /// The tentative landmarks of observe_unknown, not yet in the map.
+  const std::vector<TentativeLandmark>& tentative_landmarks() const { return tentatives_; }
+  /// observe_unknown calls so far.
+  long scan_count() const { return scan_; }
 
   /// The observation of landmark `id`, linearised at the current mean.
   LinearizedObservation linearize(LandmarkId id, const Eigen::Vector2d& range_bearing) const;
@@ -95,6 +188,29 @@ class RangeBearingSlam {
   };
   std::unordered_map<LandmarkId, Candidate> candidates_;
   std::unordered_map<LandmarkId, int> consecutive_rejections_;
+
+  // observe_unknown state.
+  struct Visibility {
+    int visible = 0;   ///< scans predicted in view since the landmark entered the map
+    int detected = 0;  ///< of those, scans with a reading associated to it
+  };
+  /// Placement of a reading in the map from the current pose, with its covariance.
+  void place_reading(const Eigen::Vector2d& range_bearing, Eigen::Vector2d& position,
+                     Eigen::Matrix2d& covariance) const;
+  LandmarkId allocate_id();
+  void handle_new_readings(const std::vector<Eigen::Vector2d>& readings,
+                           const std::vector<std::size_t>& fresh, double gate,
+                           ScanStatistics& stats);
+  std::vector<TentativeLandmark> tentatives_;
+  std::unordered_map<LandmarkId, Visibility> visibility_;
+  struct Probation {
+    LandmarkId id;
+    long mapped_scan;
+    int detections;
+  };
+  std::vector<Probation> probation_;
+  LandmarkId next_id_ = 0;
+  long scan_ = 0;
 
   RangeBearingSlamConfig config_;
   EkfSlam filter_;

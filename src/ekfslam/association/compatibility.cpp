@@ -1,0 +1,102 @@
+#include "ekfslam/association/compatibility.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+
+#include "ekfslam/core/chi_square.hpp"
+
+namespace ekfslam::association {
+
+using Eigen::Index;
+using Eigen::MatrixXd;
+
+CompatibilityTable individual_compatibility(const EkfSlam& filter, std::size_t reading_count,
+                                            const std::vector<LandmarkId>& landmarks,
+                                            const LinearizeFunction& linearize,
+                                            const CompatibilityOptions& options) {
+  CompatibilityTable table;
+  table.gate_probability = options.gate_probability;
+  table.candidates.resize(reading_count);
+  // Quantiles by dof, computed once per dof seen (observations are 1-6 dof in practice).
+  std::vector<double> gate_of_dof;
+  auto gate = [&](Index dof) {
+    const auto d = static_cast<std::size_t>(dof);
+    if (gate_of_dof.size() <= d) gate_of_dof.resize(d + 1, -1.0);
+    if (gate_of_dof[d] < 0.0) {
+      gate_of_dof[d] = chi_square_quantile(options.gate_probability, static_cast<double>(dof));
+    }
+    return gate_of_dof[d];
+  };
+  for (std::size_t i = 0; i < reading_count; ++i) {
+    auto& list = table.candidates[i];
+    for (const LandmarkId id : landmarks) {
+      if (options.pair_filter && !options.pair_filter(i, id)) {
+        ++table.pairs_filtered;
+        continue;
+      }
+      std::optional<LinearizedObservation> obs = linearize(i, id);
+      if (!obs) continue;
+      ++table.pairs_tested;
+      MatrixXd S = filter.innovation_covariance(*obs);
+      const Eigen::LLT<MatrixXd> llt(S);
+      if (llt.info() != Eigen::Success) continue;
+      const double d2 = obs->innovation.dot(llt.solve(obs->innovation));
+      if (!(d2 <= gate(obs->size()))) continue;  // also drops NaN
+      list.push_back(Candidate{id, d2, std::move(*obs), std::move(S)});
+    }
+    std::stable_sort(list.begin(), list.end(), [](const Candidate& a, const Candidate& b) {
+      return a.distance_squared < b.distance_squared;
+    });
+    if (options.max_candidates_per_reading > 0 && list.size() > options.max_candidates_per_reading) {
+      list.resize(options.max_candidates_per_reading);
+    }
+  }
+  return table;
+}
+
+Association empty_association(const CompatibilityTable& table) {
+  Association a;
+  a.landmark_of_reading.assign(table.reading_count(), kNoLandmark);
+  a.candidate_of_reading.assign(table.reading_count(), -1);
+  return a;
+}
+
+MatrixXd cross_covariance(const EkfSlam& filter, const LinearizedObservation& a,
+                          const LinearizedObservation& b) {
+  MatrixXd C = MatrixXd::Zero(a.size(), b.size());
+  const auto P = filter.covariance();  // a view, no copy
+  for (const auto& ba : a.H) {
+    for (const auto& bb : b.H) {
+      C.block(ba.row, bb.row, ba.J.rows(), bb.J.rows()).noalias() +=
+          ba.J * P.block(ba.col, bb.col, ba.J.cols(), bb.J.cols()) * bb.J.transpose();
+    }
+  }
+  return C;
+}
+
+LinearizedObservation stack_pairings(const CompatibilityTable& table,
+                                     const Association& association) {
+  std::vector<LinearizedObservation> chosen;
+  for (std::size_t i = 0; i < association.candidate_of_reading.size(); ++i) {
+    if (association.candidate_of_reading[i] < 0) continue;
+    chosen.push_back(association.chosen(table, i).observation);
+  }
+  return stack_observations(chosen);
+}
+
+double joint_distance_squared(const EkfSlam& filter, const CompatibilityTable& table,
+                              const Association& association) {
+  const LinearizedObservation joint = stack_pairings(table, association);
+  if (joint.size() == 0) return 0.0;
+  return filter.mahalanobis_squared(joint);
+}
+
+bool jointly_compatible(const EkfSlam& filter, const CompatibilityTable& table,
+                        const Association& association, double probability) {
+  const LinearizedObservation joint = stack_pairings(table, association);
+  if (joint.size() == 0) return true;
+  return filter.mahalanobis_squared(joint) <=
+         chi_square_quantile(probability, static_cast<double>(joint.size()));
+}
+
+}  // namespace ekfslam::association

@@ -1,0 +1,69 @@
+#pragma once
+// Joint Compatibility Branch and Bound (Neira & Tardos 2001, "Data association in
+// stochastic mapping using the joint compatibility test", IEEE T-RA 17(6)).
+//
+// The readings of a scan share one pose error, so their innovations are
+// correlated; testing each pairing on its own (NN) accepts a pairing that is
+// plausible alone but not together with the others, e.g. two close landmarks seen
+// from a pose that drifted sideways. JCBB searches the interpretation tree
+// (reading 1 -> candidate or "unpaired", reading 2 -> ...) for the hypothesis with
+// the most pairings whose joint innovation, with the full joint covariance
+// H P H^T + R of the stacked Jacobians, passes the chi-square test with the total
+// dof (2k for k range-bearing pairings); ties go to the lowest joint distance.
+//
+// Implementation:
+//  * candidates come from individual compatibility (the table), the pruning step:
+//    a pairing individually incompatible cannot be jointly compatible;
+//  * the joint test is incremental: the Cholesky factor L of the hypothesis' joint
+//    S and the whitened innovation w = L^-1 v grow by one block row per pairing
+//    (Schur complement: for a new pairing with innovation v_n, S_n and
+//    cross-covariance C = H_old P H_n^T, Y = L^-1 C, L_n = chol(S_n - Y^T Y),
+//    w_n = L_n^-1 (v_n - Y^T w), D^2 += |w_n|^2), O(M^2) per node for M rows; the
+//    depth-first search shares L's leading rows between a node and its children;
+//  * bounds: a branch is cut when its pairings plus the readings left cannot beat
+//    the best, or can only tie it with a joint distance (which never decreases as
+//    pairings are added) already no better;
+//  * look-ahead (forward checking, `look_ahead`): once a first hypothesis leaves some
+//    reading unpaired, each node tests the remaining readings' free candidates
+//    against its hypothesis, strikes those that fail for its whole subtree and
+//    bounds with the readings that still have one. Without it, a scan with u
+//    unpairable readings (a new landmark next to a mapped one, clutter) makes the
+//    search try every way of leaving u readings out; with it, such readings are
+//    found dead after the first few pairings and the bound closes. The price: the
+//    chi-square threshold grows with the dof, so the plain tree could still accept a
+//    struck pairing deeper down when the readings in between add less distance than
+//    the threshold grows; the look-ahead forgoes those marginal hypotheses (the
+//    result is still jointly compatible, with at most the plain search's pairings;
+//    the unit tests measure how often they differ). Off = the paper's search;
+//  * readings are visited fewest-candidates first, candidates nearest first, so
+//    the first leaf is the sequential-compatibility nearest neighbour hypothesis;
+//  * the node cap: when `max_nodes` nodes have been visited (and a leaf has been
+//    reached, which the first descent guarantees after at most one node per reading)
+//    the search stops and returns the best hypothesis found so far, flagged
+//    complete = false. That fall-back is always jointly compatible and at least as
+//    good (pairings, then joint distance) as the first descent: each reading in
+//    turn takes its nearest free candidate that keeps the hypothesis jointly
+//    compatible, the "sequential compatibility NN" of the paper.
+
+#include <cstddef>
+
+#include "ekfslam/association/compatibility.hpp"
+
+namespace ekfslam::association {
+
+struct JcbbOptions {
+  /// The joint test: the hypothesis' joint squared distance must lie within the
+  /// chi-square quantile of this probability for its total dof.
+  double joint_probability = 0.9999;
+  /// Interpretation-tree nodes to visit at most before falling back to the best
+  /// hypothesis found so far (see above). 0 = no cap.
+  std::size_t max_nodes = 20000;
+  /// Forward checking, see above. false = the plain search of the paper.
+  bool look_ahead = true;
+};
+
+Association joint_compatibility_branch_and_bound(const EkfSlam& filter,
+                                                 const CompatibilityTable& table,
+                                                 const JcbbOptions& options = {});
+
+}  // namespace ekfslam::association
