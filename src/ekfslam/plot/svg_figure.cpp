@@ -940,7 +940,7 @@ struct detail::Access {
   }
 
   static Ticks choose_linear_ticks(double lo, double hi, double length_px, bool horizontal) {
-    int max_ticks = horizontal ? std::clamp(static_cast<int>(length_px / 90.0), 3, 10)
+    int max_ticks = horizontal ? std::clamp(static_cast<int>(length_px / 70.0), 3, 10)
                                : std::clamp(static_cast<int>(length_px / 50.0), 2, 10);
     for (;; --max_ticks) {
       Ticks t = nice_ticks(lo, hi, max_ticks);
@@ -1892,7 +1892,7 @@ void fill_time_series_axes(Axes& ax, const TimeSeriesPlotData& data) {
                                               data.t.size()));
     }
   }
-  ax.set_ylabel(data.y_label).set_log_y(data.log_y);
+  ax.set_ylabel(data.y_label).set_log_y(data.log_y).set_legend(LegendLocation::kOutsideRight);
   const bool lower = std::isfinite(data.band_lower);
   const bool upper = std::isfinite(data.band_upper);
   const Style band_style{.color = Color{0x2c, 0xa0, 0x2c}, .stroke_width = 1.0, .dash = "5,3", .opacity = 0.9,
@@ -1915,7 +1915,7 @@ void fill_time_series_axes(Axes& ax, const TimeSeriesPlotData& data) {
 }  // namespace
 
 Figure make_time_series_figure(const TimeSeriesPlotData& data) {
-  Figure figure(900, 450);
+  Figure figure(1000, 450);
   figure.set_title(data.title);
   fill_time_series_axes(figure.axes(), data);
   figure.set_xlabel(data.x_label);
@@ -1930,7 +1930,7 @@ Figure make_stacked_time_series_figure(const std::vector<TimeSeriesPlotData>& pa
   if (panels.empty()) throw std::invalid_argument("make_stacked_time_series_figure: no panels");
   const std::size_t n = panels.size();
   const int height = static_cast<int>(std::clamp(80.0 + 210.0 * static_cast<double>(n), 300.0, 2400.0));
-  Figure figure(900, height, n);
+  Figure figure(1000, height, n);
   figure.set_title(title);
   for (std::size_t i = 0; i < n; ++i) {
     Axes& ax = figure.axes(i);
