@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -517,13 +518,13 @@ std::vector<std::string> format_ticks(const std::vector<double>& values, double 
     int exponent = static_cast<int>(std::floor(std::log10(std::abs(v)) + 1e-12));
     double mantissa = v / pow10(exponent);
     int decimals = std::clamp(exponent - step_exponent, 0, 8);
-    std::string m = fmt::format("{:.{}f}", mantissa, decimals);
-    if (std::abs(std::stod(m)) >= 10.0) {
+    // 9.96e5 with no decimals would print as "10e5": carry into the exponent.
+    if (std::abs(std::round(mantissa * pow10(decimals))) >= pow10(decimals + 1)) {
       ++exponent;
       mantissa /= 10.0;
       decimals = std::clamp(exponent - step_exponent, 0, 8);
-      m = fmt::format("{:.{}f}", mantissa, decimals);
     }
+    std::string m = fmt::format("{:.{}f}", mantissa, decimals);
     if (m.find('.') != std::string::npos) {
       while (m.back() == '0') m.pop_back();
       if (m.back() == '.') m.pop_back();
@@ -638,22 +639,64 @@ std::optional<EllipseGeometry> covariance_ellipse(const Eigen::Matrix2d& covaria
   return EllipseGeometry{n_sigma * std::sqrt(values(1)), n_sigma * std::sqrt(values(0)), angle};
 }
 
+namespace {
+
+// Length of the valid UTF-8 sequence starting at text[i] (>= 0x80), or 0 if invalid.
+std::size_t utf8_sequence_length(std::string_view text, std::size_t i) {
+  const auto byte = [&](std::size_t k) { return static_cast<unsigned char>(text[k]); };
+  const unsigned char lead = byte(i);
+  std::size_t length = 0;
+  unsigned char lo = 0x80, hi = 0xBF;  // allowed range of the second byte
+  if (lead >= 0xC2 && lead <= 0xDF) {
+    length = 2;
+  } else if (lead >= 0xE0 && lead <= 0xEF) {
+    length = 3;
+    if (lead == 0xE0) lo = 0xA0;  // overlong
+    if (lead == 0xED) hi = 0x9F;  // surrogates
+  } else if (lead >= 0xF0 && lead <= 0xF4) {
+    length = 4;
+    if (lead == 0xF0) lo = 0x90;
+    if (lead == 0xF4) hi = 0x8F;
+  } else {
+    return 0;
+  }
+  if (i + length > text.size()) return 0;
+  if (byte(i + 1) < lo || byte(i + 1) > hi) return 0;
+  for (std::size_t k = 2; k < length; ++k) {
+    if ((byte(i + k) & 0xC0U) != 0x80U) return 0;
+  }
+  return length;
+}
+
+}  // namespace
+
 std::string xml_escape(std::string_view text) {
   std::string out;
   out.reserve(text.size());
-  for (const char ch : text) {
+  for (std::size_t i = 0; i < text.size();) {
+    const char ch = text[i];
+    const auto c = static_cast<unsigned char>(ch);
+    if (c >= 0x80U) {
+      const std::size_t length = utf8_sequence_length(text, i);
+      if (length == 0) {
+        out += "\xEF\xBF\xBD";  // U+FFFD for a byte that is not UTF-8
+        ++i;
+      } else {
+        out.append(text.substr(i, length));
+        i += length;
+      }
+      continue;
+    }
     switch (ch) {
       case '&': out += "&amp;"; break;
       case '<': out += "&lt;"; break;
       case '>': out += "&gt;"; break;
       case '"': out += "&quot;"; break;
       case '\'': out += "&apos;"; break;
-      default: {
-        const auto c = static_cast<unsigned char>(ch);
-        if (c < 0x20U && c != '\t' && c != '\n' && c != '\r') break;  // not allowed in XML 1.0
-        out += ch;
-      }
+      default:
+        if (c >= 0x20U || c == '\t' || c == '\n' || c == '\r') out += ch;  // others are not XML 1.0
     }
+    ++i;
   }
   return out;
 }

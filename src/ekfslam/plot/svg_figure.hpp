@@ -157,8 +157,10 @@ struct EllipseGeometry {
 std::optional<EllipseGeometry> covariance_ellipse(const Eigen::Matrix2d& covariance,
                                                   double n_sigma);
 
-/// Escapes &, <, >, " and ' for XML text and attributes, and drops the control
-/// characters XML 1.0 forbids (all below 0x20 except tab, newline, carriage return).
+/// Escapes &, <, >, " and ' for XML text and attributes, drops the control
+/// characters XML 1.0 forbids (all below 0x20 except tab, newline, carriage return)
+/// and replaces bytes that are not valid UTF-8 with U+FFFD, so any label keeps the
+/// file well-formed.
 std::string xml_escape(std::string_view text);
 
 // ---------------------------------------------------------------------------------
@@ -255,8 +257,8 @@ struct AxesLayout {
 
 class Figure {
  public:
-  /// A figure of width x height px holding `rows` axes stacked vertically (rows >= 1,
-  /// std::invalid_argument otherwise). With rows > 1 the axes share the x range; only
+  /// A figure of width x height px (both >= 100) holding `rows` axes stacked
+  /// vertically (rows >= 1); std::invalid_argument otherwise. With rows > 1 the axes share the x range; only
   /// the bottom one shows x tick labels and the x label.
   explicit Figure(int width = 800, int height = 600, std::size_t rows = 1);
 

@@ -614,6 +614,8 @@ TEST(XmlEscape, EscapesMarkupAndDropsControlCharacters) {
   EXPECT_EQ(ekfslam::plot::xml_escape("a<b & \"c\" 'd' >e"), "a&lt;b &amp; &quot;c&quot; &apos;d&apos; &gt;e");
   EXPECT_EQ(ekfslam::plot::xml_escape(std::string("x\x01y\tz\n", 7)), "xy\tz\n");
   EXPECT_EQ(ekfslam::plot::xml_escape("\u03c3 ok"), "\u03c3 ok");  // UTF-8 passes through
+  EXPECT_EQ(ekfslam::plot::xml_escape("a\xff b\xc3"), "a\ufffd b\ufffd");  // not UTF-8: U+FFFD
+  EXPECT_EQ(ekfslam::plot::xml_escape("\xed\xa0\x80"), "\ufffd\ufffd\ufffd");  // a surrogate
 
   Figure fig;
   fig.axes().set_xlabel("<x> & \"y\"").line(std::vector<double>{0, 1}, std::vector<double>{0, 1},
