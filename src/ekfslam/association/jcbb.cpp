@@ -253,8 +253,10 @@ class JcbbSearch {
     }
     if (should_stop()) return;
     // The reading left unpaired: as in the paper, only if that could still add
-    // pairings (a branch that can at best tie is not searched for a lower distance).
-    if (pairings_ + left_after > best_pairings_) recurse(k + 1);
+    // pairings, unless ties are to be searched for a lower distance too.
+    const bool worth_it = options_.exhaustive_ties ? can_improve(pairings_ + left_after, d2_)
+                                                   : pairings_ + left_after > best_pairings_;
+    if (worth_it) recurse(k + 1);
   }
 
   const EkfSlam& filter_;

@@ -22,7 +22,8 @@
 //    depth-first search shares L's leading rows between a node and its children;
 //  * bounds: a branch is cut when its pairings plus the readings left cannot beat
 //    the best, or can only tie it with a joint distance (which never decreases as
-//    pairings are added) already no better;
+//    pairings are added) already no better; the "unpaired" branch, as in the paper,
+//    only when it can add pairings (`exhaustive_ties` to search ties fully);
 //  * look-ahead (forward checking, `look_ahead`): once a first hypothesis leaves some
 //    reading unpaired, each node tests the remaining readings' free candidates
 //    against its hypothesis, strikes those that fail for its whole subtree and
@@ -60,6 +61,12 @@ struct JcbbOptions {
   std::size_t max_nodes = 20000;
   /// Forward checking, see above. false = the plain search of the paper.
   bool look_ahead = true;
+  /// The paper explores the "reading unpaired" branch only when it could add
+  /// pairings, so a tie in pairings goes to the lowest joint distance among the
+  /// hypotheses visited, not among all. true also explores branches that can only
+  /// tie but might have a lower distance: ties then go to the true minimum (up to
+  /// the prefix tests), at several times the nodes in a crowded scan.
+  bool exhaustive_ties = false;
 };
 
 Association joint_compatibility_branch_and_bound(const EkfSlam& filter,

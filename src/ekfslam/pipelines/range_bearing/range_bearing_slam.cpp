@@ -6,10 +6,21 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
-#include <chrono>
 #include <cmath>
+#include <ctime>
 
 namespace ekfslam::pipelines {
+
+namespace {
+
+// CPU time of the calling thread: per-scan costs stay meaningful on a loaded machine.
+double thread_seconds() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+}  // namespace
 
 RangeBearingSlam::RangeBearingSlam(const RangeBearingSlamConfig& config,
                                    const Eigen::Vector3d& initial_pose,
@@ -174,7 +185,7 @@ LandmarkId RangeBearingSlam::allocate_id() {
 ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector2d>& readings,
                                                  AssociationMethod method) {
   ++scan_;
-  const auto start = std::chrono::steady_clock::now();
+  const double start = thread_seconds();
   ScanStatistics stats;
   const std::size_t n = readings.size();
   stats.assigned.assign(n, -1);
@@ -242,8 +253,7 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   stats.pairs_tested = table.pairs_tested;
   stats.association_nodes = chosen.nodes;
   stats.association_complete = chosen.complete;
-  stats.association_seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  stats.association_seconds = thread_seconds() - start;
 
   // 3. Updates.
   std::unordered_map<LandmarkId, int> detected;

@@ -115,7 +115,7 @@ struct ScanStatistics {
   std::size_t pairs_tested = 0;       ///< (reading, landmark) pairs scored
   std::size_t association_nodes = 0;  ///< JCBB nodes visited
   bool association_complete = true;   ///< false if JCBB hit its node cap
-  double association_seconds = 0.0;   ///< wall time of candidate selection + association
+  double association_seconds = 0.0;   ///< thread CPU time of candidate selection + association
 };
 
 /// A landmark seen but not yet confirmed by observe_unknown.

@@ -1,14 +1,24 @@
 #include "ekfslam/pipelines/range_bearing/sim2d_unknown.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
+#include <ctime>
 #include <limits>
 #include <map>
 #include <random>
 #include <unordered_map>
 
 namespace ekfslam::pipelines {
+
+namespace {
+
+double thread_seconds() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+}  // namespace
 
 RangeBearingSlamConfig matched_unknown_config(const sim::Sim2dConfig& config) {
   RangeBearingSlamConfig slam = matched_slam_config(config);
@@ -37,21 +47,19 @@ Sim2dUnknownResult run_sim2d_unknown(const sim::Simulation2d& simulation,
   result.assigned.reserve(n);
   result.tentative_ids.reserve(n);
   std::vector<Eigen::Vector2d> readings;
-  using Clock = std::chrono::steady_clock;
-  Clock::duration filter_time{};
+  double filter_time = 0.0;
   for (const auto& step : simulation.steps) {
     readings.clear();
     for (const auto& r : step.readings) {
       readings.push_back(r.range_bearing);
       result.outliers += r.outlier ? 1 : 0;
     }
-    const auto t0 = Clock::now();
+    const double t0 = thread_seconds();
     slam.predict_unicycle(step.odometry, simulation.config.dt);
     ScanStatistics stats = slam.observe_unknown(readings, method);
-    const auto elapsed = Clock::now() - t0;
+    const double elapsed = thread_seconds() - t0;
     filter_time += elapsed;
-    result.max_scan_seconds =
-        std::max(result.max_scan_seconds, std::chrono::duration<double>(elapsed).count());
+    result.max_scan_seconds = std::max(result.max_scan_seconds, elapsed);
     result.association_seconds += stats.association_seconds;
     result.max_association_seconds =
         std::max(result.max_association_seconds, stats.association_seconds);
@@ -69,7 +77,7 @@ Sim2dUnknownResult run_sim2d_unknown(const sim::Simulation2d& simulation,
     result.true_poses.push_back(step.true_pose);
     result.pose_covariances.push_back(slam.pose_covariance());
   }
-  result.filter_seconds = std::chrono::duration<double>(filter_time).count();
+  result.filter_seconds = filter_time;
   for (const auto& slot : slam.filter().landmarks()) {
     LandmarkEstimate estimate;
     estimate.id = slot.id;

@@ -29,7 +29,7 @@ struct Sim2dUnknownResult {
        outliers = 0;
   long capped_scans = 0;           ///< scans where JCBB hit its node cap
   std::size_t max_nodes = 0;       ///< most JCBB nodes in one scan
-  double filter_seconds = 0.0;     ///< wall time in predict + observe_unknown
+  double filter_seconds = 0.0;     ///< thread CPU time in predict + observe_unknown
   double max_scan_seconds = 0.0;   ///< slowest scan
   double association_seconds = 0.0;      ///< of filter_seconds, candidates + association
   double max_association_seconds = 0.0;  ///< slowest scan's association
