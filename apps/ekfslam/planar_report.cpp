@@ -27,7 +27,7 @@ PlanarRunFigures write_planar_run(const std::filesystem::path& out, const Planar
   PlanarRunFigures figures;
   const Trajectory estimate = planar_to_trajectory(run.times, run.poses);
   write_tum_trajectory(out / "trajectory.tum", estimate);
-  figures.has_reference = !run.reference_poses.empty();
+  figures.has_reference = !run.reference_poses.empty() && run.evaluate_reference;
   figures.has_dead_reckoning = !run.dead_reckoning.empty();
   std::vector<double> dead_reckoning_errors;
   std::vector<double> error_times;

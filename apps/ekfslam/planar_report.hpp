@@ -23,6 +23,9 @@ struct PlanarRun {
   std::vector<Eigen::Vector3d> reference_poses;
   std::string reference_label = "ground truth";
   bool reference_has_heading = true;  ///< false for GPS positions
+  /// false: the reference is only drawn (the caller evaluates it, e.g. GPS fixes at
+  /// their own times); no ATE/RPE, errors.svg or reference.tum from here.
+  bool evaluate_reference = true;
   std::vector<Eigen::Vector3d> dead_reckoning;  ///< at `times`; may be empty
   std::vector<LandmarkRecord> landmarks;
   std::vector<Eigen::Vector2d> true_landmarks;

@@ -64,11 +64,11 @@ Association empty_association(const CompatibilityTable& table) {
 MatrixXd cross_covariance(const EkfSlam& filter, const LinearizedObservation& a,
                           const LinearizedObservation& b) {
   MatrixXd C = MatrixXd::Zero(a.size(), b.size());
-  const auto P = filter.covariance();  // a view, no copy
+  // Only the blocks H touches: O(1) in the state size (covariance() would copy all of P).
   for (const auto& ba : a.H) {
     for (const auto& bb : b.H) {
       C.block(ba.row, bb.row, ba.J.rows(), bb.J.rows()).noalias() +=
-          ba.J * P.block(ba.col, bb.col, ba.J.cols(), bb.J.cols()) * bb.J.transpose();
+          ba.J * filter.covariance_block(ba.col, bb.col, ba.J.cols(), bb.J.cols()) * bb.J.transpose();
     }
   }
   return C;

@@ -1,0 +1,56 @@
+#pragma once
+// EKF-SLAM on Victoria Park (Guivant & Nebot 2001): a utility car driving through a
+// park, dead reckoning (encoder speed at the rear left wheel, steering) at 40 Hz,
+// tree trunks detected in each 180-degree laser scan at ~4.7 Hz, intermittent GPS
+// for evaluation only. Correspondences are unknown: NN or JCBB per scan.
+
+#include <Eigen/Core>
+#include <functional>
+#include <vector>
+
+#include "ekfslam/io/victoria_park.hpp"
+#include "ekfslam/models/ackermann_car.hpp"
+#include "ekfslam/pipelines/range_bearing/range_bearing_slam.hpp"
+
+namespace ekfslam::pipelines {
+
+struct VictoriaSlamOptions {
+  models::AckermannCarGeometry geometry;
+  AssociationMethod association = AssociationMethod::kJcbb;
+  // Control noise of the dead reckoning, per reading held over its 25 ms.
+  double sigma_speed = 0.5;       ///< m/s
+  double sigma_steering = 0.05;   ///< rad
+  // Tree detections.
+  double sigma_range = 0.5;       ///< m
+  double sigma_bearing = 0.02;    ///< rad
+  double max_range = 30.0;        ///< m: farther detections are discarded (noisy, often walls)
+  double min_radius = 0.0;        ///< m
+  double max_radius = 1.0;        ///< m: larger "trunks" are walls or long segments
+  double gate_probability = 0.999;
+  int confirmations_to_initialize = 2;
+  /// One batched update per scan (fewer, larger rank updates) instead of one per tree.
+  bool batch_update = false;
+  /// Called every ~5 % of the events with the fraction done.
+  std::function<void(double)> progress;
+};
+
+struct VictoriaSlamResult {
+  std::vector<double> times;                  ///< one pose per laser scan
+  std::vector<Eigen::Vector3d> poses;
+  std::vector<double> gps_times;
+  std::vector<Eigen::Vector2d> gps_positions;
+  std::vector<Eigen::Vector2d> estimate_at_gps;  ///< filter position at each GPS fix
+  std::vector<Eigen::Vector3d> dead_reckoning;   ///< at `times`
+  std::vector<LandmarkId> landmark_ids;
+  std::vector<Eigen::Vector2d> landmark_means;
+  std::vector<Eigen::Matrix2d> landmark_covariances;
+  long scans = 0, detections = 0, detections_used = 0;
+  long updates = 0, initialized = 0, rejected = 0, removed = 0;
+  double filter_seconds = 0.0;
+};
+
+/// Runs SLAM over the whole data set. The filter starts at the origin with heading 0;
+/// evaluation aligns the estimate to GPS (SE(2)).
+VictoriaSlamResult run_victoria_slam(const VictoriaParkData& data, const VictoriaSlamOptions& options);
+
+}  // namespace ekfslam::pipelines
