@@ -74,13 +74,37 @@ void run_mrclam(const MrclamOptions& options) {
   summary["robot"] = options.robot;
   summary["association"] = options.association;
   summary["calibration_robots"] = calibration_robots;
-  summary["noise_model"] = {{"range_bias0", slam.noise.range_bias0},
-                            {"range_bias_slope", slam.noise.range_bias_slope},
-                            {"range_sigma0", slam.noise.range_sigma0},
-                            {"range_sigma_slope", slam.noise.range_sigma_slope},
-                            {"bearing_sigma", slam.noise.bearing_sigma},
-                            {"speed_noise_density", slam.noise.speed_noise_density},
-                            {"turn_rate_noise_density", slam.noise.turn_rate_noise_density}};
+  const pipelines::MrclamNoiseModel& nm = slam.noise;
+  summary["noise_model"] = {{"range_bias0", nm.range_bias0},
+                            {"range_scale", nm.range_scale},
+                            {"range_bearing_coeff", nm.range_bearing_coeff},
+                            {"range_sigma0", nm.range_sigma0},
+                            {"range_sigma_slope", nm.range_sigma_slope},
+                            {"bearing_bias0", nm.bearing_bias0},
+                            {"bearing_bias2", nm.bearing_bias2},
+                            {"bearing_sigma", nm.bearing_sigma},
+                            {"outlier_fraction", nm.outlier_fraction},
+                            {"odometry_latency", nm.odometry_latency},
+                            {"speed_scale", nm.speed_scale},
+                            {"turn_rate_scale", nm.turn_rate_scale},
+                            {"speed_noise_floor", nm.speed_noise_floor},
+                            {"speed_noise_per_v2", nm.speed_noise_per_v2},
+                            {"speed_noise_per_w2", nm.speed_noise_per_w2},
+                            {"turn_noise_floor", nm.turn_noise_floor},
+                            {"turn_noise_per_v2", nm.turn_noise_per_v2},
+                            {"turn_noise_per_w2", nm.turn_noise_per_w2}};
+  // The yardstick: the same filter localising against the surveyed map.
+  const pipelines::MrclamRunMetrics slam_metrics = pipelines::mrclam_metrics(result);
+  const pipelines::MrclamRunMetrics localization =
+      pipelines::mrclam_metrics(pipelines::run_mrclam_localization(dataset, options.robot, slam));
+  summary["landmark_error_aligned_rmse_m"] = slam_metrics.landmark_aligned_rmse;
+  summary["localization_with_true_map"] = {{"ate_rmse_m", localization.ate_rmse},
+                                           {"ate_se2_aligned_rmse_m", localization.ate_aligned_rmse},
+                                           {"pose_nees_mean", localization.nees_mean},
+                                           {"pose_nees_fraction_in_95_band", localization.nees_fraction_in_band}};
+  const double corrected_dead_reckoning = pipelines::mrclam_ate_rmse(
+      result, pipelines::mrclam_dead_reckoning(dataset, options.robot, result.truth_times, &slam.noise));
+  summary["corrected_dead_reckoning_ate_rmse_m"] = corrected_dead_reckoning;
   summary["landmark_error_m"] = statistics_json(map_error.statistics);
   summary["landmarks_mapped"] = result.landmarks.size();
   summary["readings"] = result.readings;
@@ -107,7 +131,11 @@ void run_mrclam(const MrclamOptions& options) {
   fmt::print("  ATE RMSE        {:.4f} m (SE2-aligned {:.4f} m; dead reckoning {:.3f} m)\n",
              figures.ate.statistics.rmse, figures.ate_aligned.statistics.rmse,
              figures.dead_reckoning_ate.statistics.rmse);
-  fmt::print("  landmark RMSE   {:.4f} m over {} landmarks\n", map_error.statistics.rmse, map_error.statistics.count);
+  fmt::print("  landmark RMSE   {:.4f} m over {} landmarks (moved by the trajectory's SE2 alignment {:.4f} m)\n",
+             map_error.statistics.rmse, map_error.statistics.count, slam_metrics.landmark_aligned_rmse);
+  fmt::print("  localisation with the true map: ATE RMSE {:.4f} m (SE2-aligned {:.4f} m), NEES {:.1f} % in band\n",
+             localization.ate_rmse, localization.ate_aligned_rmse, 100.0 * localization.nees_fraction_in_band);
+  fmt::print("  dead reckoning with the corrected odometry: ATE RMSE {:.3f} m\n", corrected_dead_reckoning);
   fmt::print("  pose NEES       mean {:.2f}, {:.1f} % of the time inside the 95 % band\n", figures.nees_mean,
              100.0 * figures.nees_fraction_in_band);
   if (slam.association != pipelines::MrclamAssociation::kKnown) {

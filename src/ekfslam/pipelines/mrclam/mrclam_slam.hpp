@@ -3,6 +3,16 @@
 // ~67 Hz and its camera's range-bearing sightings of 15 barcoded landmarks, with
 // Vicon ground truth. Odometry and sightings arrive asynchronously: the filter
 // integrates the last odometry command up to each event's time.
+//
+// The noise model (mrclam_calibration.hpp) corrects the odometry (latency, scale)
+// and the camera (range bias that depends on range and bearing, bearing bias) before
+// the filter sees them, and gives motion-dependent process noise and range-dependent
+// measurement noise. With known association the updates are done here, on the
+// RangeBearingSlam's filter (sequential or batched, optionally iterated and robust);
+// unknown association goes through RangeBearingSlam::observe_unknown.
+//
+// run_mrclam_localization is the yardstick: the same filter localising against the
+// surveyed (true) landmark map instead of building one.
 
 #include <Eigen/Core>
 #include <functional>
@@ -25,6 +35,25 @@ struct MrclamSlamOptions {
   MrclamAssociation association = MrclamAssociation::kKnown;
   /// Individual-compatibility gate; readings beyond it are rejected as outliers.
   double gate_probability = 0.999;
+  /// Known association: readings whose NIS exceeds the chi-square quantile of this
+  /// probability (2 dof) are down-weighted Huber-style (noise scaled by NIS / quantile)
+  /// instead of being fused at full weight: the camera's error has heavier tails than
+  /// a Gaussian. 1 (or more) switches it off.
+  double robust_probability = 0.95;
+  /// Known association: iterations of the iterated EKF per reading (1 = plain EKF).
+  int iterations = 2;
+  /// Known association: first-estimates Jacobians (FEJ-EKF, Huang et al. 2010) for
+  /// the propagation and the updates; overrides `iterations`.
+  bool first_estimates_jacobians = false;
+  /// FEJ: a landmark whose estimate has moved more than this (m) from its first
+  /// estimate is re-linearised there (the first estimate is reset).
+  double first_estimate_reset_distance = 0.25;
+  /// Known association: fuse a scan's gated readings in one batched update.
+  bool batch_update = false;
+  CovarianceUpdateForm covariance_form = CovarianceUpdateForm::kJoseph;
+  /// Readings beyond this bearing (rad) from the camera axis are dropped (the field of
+  /// view's edge, where the range model is least certain). Infinite keeps them all.
+  double max_abs_bearing = 1e9;
   /// The record keeps one pose per this many seconds (and one at every scan).
   double record_interval = 0.05;
   /// Called every ~5 % of the events with the fraction done (for progress output).
@@ -45,15 +74,17 @@ struct MrclamSlamResult {
   std::vector<double> times;
   std::vector<Eigen::Vector3d> poses;
   std::vector<Eigen::Matrix3d> covariances;
-  // Ground truth at the recorded times, where the Vicon has it.
+  // Ground truth at the recorded times, where the Vicon has it, and the estimate then.
   std::vector<double> truth_times;
   std::vector<Eigen::Vector3d> truth_poses;
+  std::vector<Eigen::Vector3d> estimates_at_truth;
   std::vector<double> nees;               ///< pose NEES at those times (3 dof)
-  std::vector<MrclamLandmarkEstimate> landmarks;
+  std::vector<MrclamLandmarkEstimate> landmarks;  ///< empty for localisation
   // Association against the barcodes (unknown association only).
   long associated_readings = 0;
   long wrong_associations = 0;
-  long readings = 0, updates = 0, rejected = 0, initialized = 0, removed = 0;
+  long readings = 0, updates = 0, rejected = 0, downweighted = 0, initialized = 0, removed = 0;
+  long first_estimate_resets = 0;  ///< FEJ re-anchorings
   MrclamStreamCounts stream_counts;
   double filter_seconds = 0.0;
   std::size_t events = 0;
@@ -63,8 +94,32 @@ struct MrclamSlamResult {
 /// event, so estimate and ground truth share a frame.
 MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const MrclamSlamOptions& options);
 
-/// Dead reckoning on the same odometry from the same start, for scale.
+/// The same filter (same noise model, events and updates) localising against the
+/// surveyed landmark map, which is not estimated (its Vicon std devs are added to
+/// the reading noise). The association is always known.
+MrclamSlamResult run_mrclam_localization(const MrclamDataset& dataset, int robot,
+                                         const MrclamSlamOptions& options);
+
+/// Dead reckoning on the same odometry from the same start, for scale. With a noise
+/// model its latency and scale corrections are applied; without, the raw log.
 std::vector<Eigen::Vector3d> mrclam_dead_reckoning(const MrclamDataset& dataset, int robot,
-                                                   const std::vector<double>& times);
+                                                   const std::vector<double>& times,
+                                                   const MrclamNoiseModel* corrections = nullptr);
+
+/// The figures of a run against the Vicon and the survey.
+struct MrclamRunMetrics {
+  double ate_rmse = 0.0;          ///< m, no alignment (the filter starts at the Vicon pose)
+  double ate_aligned_rmse = 0.0;  ///< m, after the SE(2) alignment of the positions (evo's)
+  double landmark_rmse = 0.0;     ///< m, no alignment (0 when no landmarks)
+  double landmark_aligned_rmse = 0.0;  ///< m, moved by the trajectory's SE(2) alignment
+  std::size_t landmarks = 0;      ///< mapped landmarks with truth
+  double nees_mean = 0.0;
+  double nees_fraction_in_band = 0.0;  ///< in the single-run 95 % band of chi-square(3)
+  std::size_t poses = 0;
+};
+MrclamRunMetrics mrclam_metrics(const MrclamSlamResult& result);
+
+/// ATE RMSE (no alignment) of poses at result.truth_times, e.g. of dead reckoning.
+double mrclam_ate_rmse(const MrclamSlamResult& result, const std::vector<Eigen::Vector3d>& poses_at_truth);
 
 }  // namespace ekfslam::pipelines
