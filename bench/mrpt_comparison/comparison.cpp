@@ -137,6 +137,10 @@ void configure_mrpt(mrpt::slam::CRangeBearingKFSLAM2D& slam, const MrptFilterOpt
     slam.options.data_assoc_method =
         mrpt::typemeta::TEnumType<mrpt::slam::TDataAssociationMethod>::name2value(*options.data_assoc_method);
   }
+  if (options.kf_method) {
+    slam.KF_options.method = mrpt::typemeta::TEnumType<mrpt::bayes::TKFMethod>::name2value(*options.kf_method);
+  }
+  if (options.data_assoc_IC_chi2_thres) slam.options.data_assoc_IC_chi2_thres = *options.data_assoc_IC_chi2_thres;
   // Quiet: the per-iteration debug lines and "performance warnings" would be timed too.
   slam.setMinLoggingLevel(mrpt::system::LVL_ERROR);
   slam.KF_options.enable_profiler = false;
@@ -166,6 +170,7 @@ FilterRun run_mrpt(const std::vector<MrptPair>& pairs, const MrptFilterOptions& 
   x[0] = options.initial_pose.x();
   x[1] = options.initial_pose.y();
   x[2] = options.initial_pose.z();
+  slam.internal_getPkk().asEigen() = options.initial_covariance;
 
   FilterRun run;
   run.name = "MRPT";
@@ -222,8 +227,14 @@ FilterRun run_ekfslam(const std::vector<Step>& steps, const EkfslamFilterOptions
     config.gate_probability = options.gate_probability;
     config.max_range = options.max_range;
     config.field_of_view = options.field_of_view;
+    if (options.mrpt_map_management) {
+      config.confirmations_to_initialize = 1;
+      config.max_consecutive_rejections = 0;
+      config.detection_min_visible = 0;
+      config.probation_scans = 0;
+    }
   }
-  pipelines::RangeBearingSlam slam(config, options.initial_pose, Eigen::Matrix3d::Zero());
+  pipelines::RangeBearingSlam slam(config, options.initial_pose, options.initial_covariance);
 
   FilterRun run;
   run.name = "ekfslam";
@@ -256,7 +267,14 @@ FilterRun run_ekfslam(const std::vector<Step>& steps, const EkfslamFilterOptions
       for (const Reading& r : step.readings) {
         (slam.filter().has_landmark(r.id) ? known : fresh).push_back({r.id, Eigen::Vector2d(r.range, r.bearing)});
       }
-      if (!known.empty()) run.rejected += slam.observe_known(known).rejected;
+      if (!known.empty() && options.fuse_everything) {
+        std::vector<LinearizedObservation> batch;
+        for (const auto& r : known) batch.push_back(slam.linearize(r.landmark, r.range_bearing));
+        slam.filter().update(stack_observations(batch), config.covariance_form);
+        slam.filter().set_mean_entry(2, wrap_angle(slam.filter().mean()(2)));
+      } else if (!known.empty()) {
+        run.rejected += slam.observe_known(known).rejected;
+      }
       if (!fresh.empty()) run.rejected += slam.observe_known(fresh).rejected;
     } else {
       unknown.clear();
@@ -279,6 +297,17 @@ FilterRun run_ekfslam(const std::vector<Step>& steps, const EkfslamFilterOptions
     run.landmarks[slot.id] = slam.filter().landmark_mean(slot.id);
   }
   return run;
+}
+
+void fold_first_increment(std::vector<Step>& steps, Eigen::Vector3d& pose, Eigen::Matrix3d& covariance) {
+  if (steps.empty() || !steps.front().has_odometry) return;
+  Step& first = steps.front();
+  Eigen::Matrix3d J_pose, J_increment;
+  pose = compose_se2(pose, first.increment, &J_pose, &J_increment);
+  covariance = J_pose * covariance * J_pose.transpose() +
+               J_increment * first.increment_covariance * J_increment.transpose();
+  first.increment.setZero();
+  first.increment_covariance.setZero();
 }
 
 // ---------------------------------------------------------------------------
@@ -371,27 +400,37 @@ std::string format_duration(double seconds) {
   return fmt::format("{:.2f} us", 1e6 * seconds);
 }
 
-void print_table(const std::vector<std::string>& header, const std::vector<TableRow>& rows) {
-  std::vector<std::size_t> widths(header.size(), 0);
-  for (std::size_t c = 0; c < header.size(); ++c) widths[c] = header[c].size();
+void print_table(const std::vector<std::string>& header, const std::vector<TableRow>& rows,
+                 std::size_t left_columns, bool last_left) {
+  const std::size_t columns = header.size();
+  std::vector<std::size_t> widths(columns, 0);
+  for (std::size_t c = 0; c < columns; ++c) widths[c] = header[c].size();
   for (const TableRow& row : rows) {
     widths[0] = std::max(widths[0], row.label.size());
-    for (std::size_t c = 0; c < row.cells.size() && c + 1 < widths.size(); ++c) {
+    for (std::size_t c = 0; c < row.cells.size() && c + 1 < columns; ++c) {
       widths[c + 1] = std::max(widths[c + 1], row.cells[c].size());
     }
   }
-  auto line = [&](const std::string& first, const std::vector<std::string>& cells) {
-    std::string out = fmt::format("| {:<{}} |", first, widths[0]);
-    for (std::size_t c = 0; c + 1 < widths.size(); ++c) {
-      out += fmt::format(" {:>{}} |", c < cells.size() ? cells[c] : std::string(), widths[c + 1]);
+  auto left = [&](std::size_t c) { return c < left_columns || (last_left && c + 1 == columns); };
+  auto line = [&](const std::vector<std::string>& cells) {
+    std::string out = "|";
+    for (std::size_t c = 0; c < columns; ++c) {
+      const std::string& text = c < cells.size() ? cells[c] : std::string();
+      out += left(c) ? fmt::format(" {:<{}} |", text, widths[c]) : fmt::format(" {:>{}} |", text, widths[c]);
     }
     fmt::print("{}\n", out);
   };
-  line(header[0], std::vector<std::string>(header.begin() + 1, header.end()));
-  std::string rule = fmt::format("|{:-<{}}|", "", widths[0] + 2);
-  for (std::size_t c = 1; c < widths.size(); ++c) rule += fmt::format("{:-<{}}:|", "", widths[c] + 1);
+  line(header);
+  std::string rule = "|";
+  for (std::size_t c = 0; c < columns; ++c) {
+    rule += left(c) ? fmt::format("{:-<{}}|", "", widths[c] + 2) : fmt::format("{:-<{}}:|", "", widths[c] + 1);
+  }
   fmt::print("{}\n", rule);
-  for (const TableRow& row : rows) line(row.label, row.cells);
+  for (const TableRow& row : rows) {
+    std::vector<std::string> cells{row.label};
+    cells.insert(cells.end(), row.cells.begin(), row.cells.end());
+    line(cells);
+  }
 }
 
 }  // namespace ekfslam::mrpt_comparison

@@ -81,6 +81,14 @@ struct MrptPair {
 /// (the increment and its covariance) and a CObservationBearingRange.
 MrptPair step_to_mrpt(const Step& step);
 
+/// MRPT's OnTransitionModel does not predict while the map is empty, so the motion
+/// before the first scan would be lost (MRCLAM robot 1: 0.15 m and -39 deg before its
+/// first sighting). This applies the first step's increment to the start pose and
+/// covariance instead (p (+) u, J_p P J_p^T + J_u Sigma_u J_u^T) and leaves that step
+/// with a zero increment: both filters then start from the dead-reckoned pose at the
+/// first scan.
+void fold_first_increment(std::vector<Step>& steps, Eigen::Vector3d& pose, Eigen::Matrix3d& covariance);
+
 // ---- The two filters -----------------------------------------------------------------
 
 /// What both filters report.
@@ -100,7 +108,10 @@ struct MrptFilterOptions {
   /// Overrides of the ini's sensor noise (m, rad), e.g. for MRCLAM.
   std::optional<double> std_sensor_range, std_sensor_yaw;
   std::optional<std::string> data_assoc_method;  ///< "assocNN" | "assocJCBB"
+  std::optional<double> data_assoc_IC_chi2_thres;  ///< individual-compatibility chi-square probability
+  std::optional<std::string> kf_method;  ///< "kfEKFNaive" | "kfEKFAlaDavison" | "kfIKFFull"
   Eigen::Vector3d initial_pose = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d initial_covariance = Eigen::Matrix3d::Zero();  ///< MRPT starts certain
   /// Called every ~5 % of the steps with the fraction done.
   bool progress = false;
 };
@@ -124,9 +135,18 @@ struct EkfslamFilterOptions {
   double sigma_bearing = 0.01; ///< rad, as MRPT's std_sensor_yaw
   Eigen::Vector3d stds_no_odometry = Eigen::Vector3d(0.1, 0.1, 0.07);
   Eigen::Vector3d initial_pose = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d initial_covariance = Eigen::Matrix3d::Zero();
   /// Known association: MRPT's semantics (below). Unknown: observe_unknown with
   /// ekfslam's own confirmation stage and this association method.
   bool unknown_association = false;
+  /// Unknown association with MRPT's map management: every unpaired reading starts a
+  /// landmark at once and nothing is ever removed (no confirmation, probation or
+  /// seldom-seen removal), so the map grows as MRPT's does.
+  bool mrpt_map_management = false;
+  /// Known association: fuse every reading of a mapped landmark, however far off
+  /// (MRPT has no gate), through linearize() and the filter's batched update instead
+  /// of observe_known, whose gate cannot be opened wider than chi2(2) ~69.
+  bool fuse_everything = false;
   association::AssociationMethod association = association::AssociationMethod::kJcbb;
   double gate_probability = 0.99;  ///< unknown association only (MRPT's data_assoc_IC_chi2_thres)
   double max_range = 1e3;          ///< unknown association: the sensor footprint
@@ -181,8 +201,11 @@ struct TableRow {
   std::vector<std::string> cells;
 };
 
-/// Prints a table with a header row; columns are sized to fit.
-void print_table(const std::vector<std::string>& header, const std::vector<TableRow>& rows);
+/// Prints a markdown table with a header row; columns are sized to fit. The first
+/// `left_columns` columns (the label included) are left-aligned, and the last one
+/// too if `last_left`; the others right-aligned.
+void print_table(const std::vector<std::string>& header, const std::vector<TableRow>& rows,
+                 std::size_t left_columns = 1, bool last_left = false);
 
 /// "1.234 ms" / "56.7 us" style.
 std::string format_duration(double seconds);
@@ -196,6 +219,7 @@ struct CommonOptions {
   long max_steps = 0;              ///< 0 = all
   std::string association = "jcbb";  ///< victoria: jcbb | nn
   int repeat = 1;                  ///< run each filter this many times, keep the fastest timing
+  std::string kf_method;           ///< override of the ini's KF method (empty = the ini's)
 };
 
 int run_mrpt_demo_mode(const CommonOptions& options);

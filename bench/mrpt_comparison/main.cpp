@@ -35,6 +35,9 @@ int main(int argc, char** argv) {
   app.add_option("--repeat", options.repeat, "Run each filter this many times and keep the fastest timing")
       ->capture_default_str()
       ->check(CLI::Range(1, 1000));
+  app.add_option("--mrpt-kf-method", options.kf_method,
+                 "Override the ini's [RangeBearingKFSLAM_KalmanFilter] method: kfEKFNaive | kfEKFAlaDavison")
+      ->check(CLI::IsMember({"kfEKFNaive", "kfEKFAlaDavison"}));
   CLI11_PARSE(app, argc, argv);
   options.datasets = datasets;
   try {

@@ -92,6 +92,7 @@ int run_mrpt_demo_mode(const CommonOptions& options) {
   MrptFilterOptions mrpt_options;
   mrpt_options.ini = &ini;
   mrpt_options.initial_pose = Eigen::Vector3d::Zero();
+  if (!options.kf_method.empty()) mrpt_options.kf_method = options.kf_method;
   const MrptNoise noise = mrpt_noise(mrpt_options);
   EkfslamFilterOptions ekf_options;
   ekf_options.sigma_range = noise.std_sensor_range;
