@@ -5,6 +5,7 @@
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <stdexcept>
 
 #include "ekfslam/core/angles.hpp"
@@ -159,8 +160,11 @@ MrclamNoiseModel calibrate_mrclam_noise(const MrclamDataset& dataset, const std:
 
   // ---- Camera: every landmark sighting against the Vicon pose and the survey. ----
   struct Sighting {
+    double time;
+    int subject;
     double range, bearing;     // measured
     double true_range, true_bearing;
+    std::size_t robot;  // index into `robots`
   };
   std::vector<Sighting> sightings;
   for (std::size_t k = 0; k < robots.size(); ++k) {
@@ -171,8 +175,8 @@ MrclamNoiseModel calibrate_mrclam_noise(const MrclamDataset& dataset, const std:
       const MrclamLandmark* landmark = dataset.landmark(subject);
       if (!pose || landmark == nullptr) continue;
       const Eigen::Vector2d d = landmark->position - pose->head<2>();
-      sightings.push_back({m.range_bearing.x(), m.range_bearing.y(), d.norm(),
-                           wrap_angle(std::atan2(d.y(), d.x()) - pose->z())});
+      sightings.push_back({m.time, subject, m.range_bearing.x(), m.range_bearing.y(), d.norm(),
+                           wrap_angle(std::atan2(d.y(), d.x()) - pose->z()), k});
     }
   }
   if (sightings.size() < 200) {
@@ -239,6 +243,58 @@ MrclamNoiseModel calibrate_mrclam_noise(const MrclamDataset& dataset, const std:
   model.range_sigma0 = std::max(0.01, sigma(0));
   model.bearing_sigma = robust_sigma(bearing_residuals, median(bearing_residuals));
   model.outlier_fraction = static_cast<double>(outliers) / static_cast<double>(used);
+  {
+    // Correlation of successive readings' normalised errors (same robot, same
+    // landmark, < 1 s apart; readings beyond 4 sigma left out as outliers).
+    std::map<std::pair<std::size_t, int>, const Sighting*> previous;
+    Eigen::Vector2d sxy = Eigen::Vector2d::Zero(), sxx = Eigen::Vector2d::Zero(), syy = Eigen::Vector2d::Zero();
+    auto normalised = [&](const Sighting& s) {
+      return Eigen::Vector2d(
+          (model.corrected_range(s.range, s.bearing) - s.true_range) / model.range_sigma(s.true_range),
+          wrap_angle(model.corrected_bearing(s.bearing) - s.true_bearing) / model.bearing_sigma);
+    };
+    for (const Sighting& s : sightings) {
+      const Eigen::Vector2d e = normalised(s);
+      if (e.cwiseAbs().maxCoeff() > 4.0) continue;
+      const auto key = std::make_pair(s.robot, s.subject);
+      const auto it = previous.find(key);
+      if (it != previous.end() && s.time - it->second->time < 1.0) {
+        const Eigen::Vector2d e0 = normalised(*it->second);
+        sxy += e.cwiseProduct(e0);
+        sxx += e.cwiseAbs2();
+        syy += e0.cwiseAbs2();
+      }
+      previous[key] = &s;
+    }
+    if (sxx.minCoeff() > 0.0) {
+      const Eigen::Vector2d rho = sxy.cwiseQuotient((sxx.cwiseProduct(syy)).cwiseSqrt()).cwiseMax(0.0).cwiseMin(0.95);
+      model.range_error_correlation = rho.x();
+      model.bearing_error_correlation = rho.y();
+    }
+  }
+  {
+    // Each camera's own range scale error and bearing bias (medians, after the pooled
+    // correction): their spread is the prior of the online estimate.
+    std::vector<std::vector<double>> scale_errors(robots.size()), bearing_errors(robots.size());
+    for (const Sighting& s : sightings) {
+      scale_errors[s.robot].push_back(model.corrected_range(s.range, s.bearing) / s.true_range - 1.0);
+      bearing_errors[s.robot].push_back(wrap_angle(model.corrected_bearing(s.bearing) - s.true_bearing));
+    }
+    double scale2 = 0.0, bearing2 = 0.0;
+    std::size_t cameras = 0;
+    for (std::size_t k = 0; k < robots.size(); ++k) {
+      if (scale_errors[k].size() < 30) continue;
+      scale2 += std::pow(median(scale_errors[k]), 2);
+      bearing2 += std::pow(median(bearing_errors[k]), 2);
+      ++cameras;
+    }
+    if (cameras > 0) {
+      // Floors: a handful of cameras pins a spread down only roughly.
+      model.camera_scale_sigma = std::max(options.camera_scale_sigma_floor, std::sqrt(scale2 / static_cast<double>(cameras)));
+      model.camera_bearing_bias_sigma =
+          std::max(options.camera_bearing_bias_sigma_floor, std::sqrt(bearing2 / static_cast<double>(cameras)));
+    }
+  }
   model.sightings_used = used;
 
   // ---- Odometry against the Vicon motion. ----

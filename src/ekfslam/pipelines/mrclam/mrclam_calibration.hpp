@@ -38,6 +38,16 @@ struct MrclamNoiseModel {
   double bearing_bias0 = 0.0;
   double bearing_bias2 = 0.0;
   double bearing_sigma = 0.01;  ///< rad
+  /// Spread of the per-camera range scale error and bearing bias across the
+  /// calibration robots (with a floor): the prior of their online estimate.
+  double camera_scale_sigma = 0.02;
+  double camera_bearing_bias_sigma = 0.01;  ///< rad
+  /// Correlation of the normalised errors of successive readings of one landmark
+  /// (less than a second apart): the camera's errors are far from white (they follow
+  /// the slowly changing geometry), so successive readings carry less than
+  /// independent information.
+  double range_error_correlation = 0.0;
+  double bearing_error_correlation = 0.0;
   /// Fraction of readings more than 5 robust sigmas off (outliers), for reporting.
   double outlier_fraction = 0.0;
   std::size_t sightings_used = 0;
@@ -86,7 +96,12 @@ struct MrclamCalibrationOptions {
   bool fit_latency = true;
   bool fit_odometry_scale = true;
   bool motion_dependent_odometry_noise = true;  ///< off: constant densities
-  double odometry_window = 2.0;  ///< s
+  /// s; errors are correlated over seconds, so a window of several seconds captures
+  /// the drift the filter must allow for (2 s measured slightly over-confident).
+  double odometry_window = 5.0;
+  /// Floors of the per-camera spreads (the online calibration's prior).
+  double camera_scale_sigma_floor = 0.01;
+  double camera_bearing_bias_sigma_floor = 0.005;  ///< rad
 };
 
 /// Fits the model on the given robots of a data set (1-based ids). Robust: IRLS

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <deque>
 #include <cmath>
 #include <optional>
 #include <stdexcept>
@@ -86,18 +87,48 @@ EventStart find_start(const MrclamEventStream& stream, const PlanarPoseInterpola
   throw std::runtime_error(fmt::format("MRCLAM robot {}: no event lies within the ground truth", robot));
 }
 
-// The observation of a point at `landmark` (state block at `offset`, or a fixed map
-// point when offset < 0) linearised at the given pose and landmark means.
-LinearizedObservation linearize_at(const RangeBearingSlam& slam, const Eigen::Vector3d& pose,
-                                   const Eigen::Vector2d& landmark, Eigen::Index offset,
-                                   const Eigen::Vector2d& z, const Eigen::Matrix2d& R) {
+// The id under which the camera's self-calibration (range scale error, bearing bias)
+// sits in the filter, as a 2-entry block beside the landmarks.
+constexpr LandmarkId kCameraCalibrationId = -1000;
+
+// What one reading depends on: the pose, a landmark (a state block, or a fixed map
+// point when landmark_offset < 0) and optionally the camera calibration block.
+struct ReadingModel {
+  Eigen::Index landmark_offset = -1;
+  Eigen::Vector2d fixed_landmark = Eigen::Vector2d::Zero();
+  Eigen::Index calibration_offset = -1;
+};
+
+// z = (r (1 + s), b + beta) with (r, b) the ideal range-bearing of the landmark and
+// (s, beta) the calibration, linearised at `x` (a full state vector); the innovation
+// is taken at `at` (usually the same vector; FEJ linearises elsewhere).
+LinearizedObservation linearize_reading(const models::RangeBearingSensor& sensor, const ReadingModel& model,
+                                        const Eigen::VectorXd& x, const Eigen::VectorXd& at,
+                                        const Eigen::Vector2d& z, const Eigen::Matrix2d& R) {
+  auto evaluate = [&](const Eigen::VectorXd& state, Eigen::Matrix<double, 2, 3>* J_pose, Eigen::Matrix2d* J_landmark,
+                      Eigen::Matrix2d* J_calibration) {
+    const Eigen::Vector3d pose = state.head<3>();
+    const Eigen::Vector2d landmark =
+        model.landmark_offset >= 0 ? Eigen::Vector2d(state.segment<2>(model.landmark_offset)) : model.fixed_landmark;
+    Eigen::Vector2d h = sensor.observe(pose, landmark, J_pose, J_landmark);
+    if (model.calibration_offset >= 0) {
+      const double scale = 1.0 + state(model.calibration_offset);
+      if (J_calibration != nullptr) *J_calibration = Eigen::Vector2d(h.x(), 1.0).asDiagonal();
+      if (J_pose != nullptr) J_pose->row(0) *= scale;
+      if (J_landmark != nullptr) J_landmark->row(0) *= scale;
+      h.x() *= scale;
+      h.y() += state(model.calibration_offset + 1);
+    }
+    return h;
+  };
   Eigen::Matrix<double, 2, 3> J_pose;
-  Eigen::Matrix2d J_landmark;
-  const Eigen::Vector2d predicted = slam.config().sensor.observe(pose, landmark, &J_pose, &J_landmark);
+  Eigen::Matrix2d J_landmark, J_calibration;
+  evaluate(x, &J_pose, &J_landmark, &J_calibration);
   LinearizedObservation obs;
-  obs.innovation = models::RangeBearingSensor::residual(z, predicted);
+  obs.innovation = models::RangeBearingSensor::residual(z, evaluate(at, nullptr, nullptr, nullptr));
   obs.H = {{0, 0, J_pose}};
-  if (offset >= 0) obs.H.push_back({0, offset, J_landmark});
+  if (model.landmark_offset >= 0) obs.H.push_back({0, model.landmark_offset, J_landmark});
+  if (model.calibration_offset >= 0) obs.H.push_back({0, model.calibration_offset, J_calibration});
   obs.R = R;
   return obs;
 }
@@ -111,37 +142,57 @@ class KnownAssociationUpdater {
         robust_(options.robust_probability < 1.0 ? chi_square_quantile(options.robust_probability, 2.0)
                                                  : std::numeric_limits<double>::infinity()) {}
 
+  /// Adds the camera calibration block (zero mean, the model's prior spread).
+  void add_camera_calibration(RangeBearingSlam& slam, const MrclamNoiseModel& noise) {
+    const Eigen::Matrix2d prior =
+        Eigen::Vector2d(noise.camera_scale_sigma, noise.camera_bearing_bias_sigma).cwiseAbs2().asDiagonal();
+    slam.filter().add_landmark(kCameraCalibrationId, Eigen::Vector2d::Zero(), Eigen::Matrix<double, 2, 3>::Zero(),
+                               Eigen::Matrix2d::Identity(), prior);
+  }
+
   /// Fuses one scan. With first-estimates Jacobians, `pre_update_pose` is set to the
   /// pose before the scan when the scan changed it (for the next prediction).
-  void observe(RangeBearingSlam& slam, const std::vector<RangeBearingReading>& readings, MrclamSlamResult& result,
-               std::optional<Eigen::Vector3d>& pre_update_pose) {
+  void observe(RangeBearingSlam& slam, double time, const std::vector<RangeBearingReading>& readings,
+               MrclamSlamResult& result, std::optional<Eigen::Vector3d>& pre_update_pose) {
     std::vector<LinearizedObservation> batch;
     const Eigen::Vector3d prior_pose = slam.pose();
+    const Eigen::Index calibration = slam.filter().has_landmark(kCameraCalibrationId)
+                                         ? slam.filter().landmark(kCameraCalibrationId).offset
+                                         : -1;
     bool updated = false;
+    const double now = time;
     for (const auto& reading : readings) {
-      const Eigen::Matrix2d R0 = slam.config().measurement_noise(reading.range_bearing);
-      Eigen::Vector2d landmark;
-      Eigen::Index offset = -1;
-      Eigen::Matrix2d R = R0;
+      Eigen::Matrix2d R = slam.config().measurement_noise(reading.range_bearing);
+      if (options_.correlation_window > 0.0) {
+        std::deque<double>& recent = recent_readings_[reading.landmark];
+        while (!recent.empty() && now - recent.front() > options_.correlation_window) recent.pop_front();
+        recent.push_back(now);
+        const auto n = static_cast<double>(recent.size());
+        const double rho_r = options_.noise.range_error_correlation, rho_b = options_.noise.bearing_error_correlation;
+        R(0, 0) *= (1.0 - rho_r) + rho_r * n;
+        R(1, 1) *= (1.0 - rho_b) + rho_b * n;
+      }
+      ReadingModel model;
+      model.calibration_offset = calibration;
       if (map_ != nullptr) {
         const MrclamLandmark* truth = map_->landmark(static_cast<int>(reading.landmark));
         if (truth == nullptr) continue;
-        landmark = truth->position;
+        model.fixed_landmark = truth->position;
         // The survey's own uncertainty, mapped into the reading.
         Eigen::Matrix<double, 2, 3> J_pose;
         Eigen::Matrix2d J_landmark;
-        slam.config().sensor.observe(slam.pose(), landmark, &J_pose, &J_landmark);
+        slam.config().sensor.observe(slam.pose(), truth->position, &J_pose, &J_landmark);
         R += J_landmark * truth->std_dev.cwiseAbs2().asDiagonal() * J_landmark.transpose();
       } else if (!slam.filter().has_landmark(reading.landmark)) {
-        slam.initialize_landmark(reading.landmark, reading.range_bearing);
+        initialize(slam, reading, calibration, R);
         first_landmark_[reading.landmark] = slam.filter().landmark_mean(reading.landmark);
         ++result.initialized;
         continue;
       } else {
-        offset = slam.filter().landmark(reading.landmark).offset;
-        landmark = slam.filter().mean().segment<2>(offset);
+        model.landmark_offset = slam.filter().landmark(reading.landmark).offset;
       }
-      LinearizedObservation obs = linearize_at(slam, slam.pose(), landmark, offset, reading.range_bearing, R);
+      const Eigen::VectorXd x = slam.filter().mean();
+      LinearizedObservation obs = linearize_reading(slam.config().sensor, model, x, x, reading.range_bearing, R);
       // Gate on the Jacobians at the current estimate.
       const double d2 = slam.filter().mahalanobis_squared(obs);
       if (d2 > gate_) {
@@ -151,28 +202,27 @@ class KnownAssociationUpdater {
       if (options_.first_estimates_jacobians) {
         // Jacobians at the first estimates (pose before this scan, landmark as first
         // placed); the innovation stays at the current estimate.
-        Eigen::Vector2d first = landmark;
-        if (offset >= 0) {
+        Eigen::VectorXd first = x;
+        first.head<3>() = prior_pose;
+        if (model.landmark_offset >= 0) {
           // A first estimate the landmark has since moved far from would linearise
           // badly (FEJ's weak spot after a poor initialisation): re-anchor it.
           Eigen::Vector2d& anchor = first_landmark_.at(reading.landmark);
-          if ((anchor - landmark).norm() > options_.first_estimate_reset_distance) {
-            anchor = landmark;
+          if ((anchor - x.segment<2>(model.landmark_offset)).norm() > options_.first_estimate_reset_distance) {
+            anchor = x.segment<2>(model.landmark_offset);
             ++result.first_estimate_resets;
           }
-          first = anchor;
+          first.segment<2>(model.landmark_offset) = anchor;
         }
-        obs.H = linearize_at(slam, prior_pose, first, offset, reading.range_bearing, R).H;
+        obs.H = linearize_reading(slam.config().sensor, model, first, x, reading.range_bearing, R).H;
       }
-      double inflation = 1.0;
       if (d2 > robust_) {
         // Huber: beyond the threshold the weight falls as 1/|residual|, i.e. the
-        // noise grows as NIS / threshold.
-        inflation = std::sqrt(d2 / robust_);
+        // noise grows as sqrt(NIS / threshold).
+        R *= std::sqrt(d2 / robust_);
+        obs.R = R;
         ++result.downweighted;
       }
-      R = R * inflation;
-      obs.R = R;
       ++result.updates;
       updated = true;
       if (options_.batch_update) {
@@ -182,7 +232,7 @@ class KnownAssociationUpdater {
       if (options_.iterations <= 1 || options_.first_estimates_jacobians) {
         slam.filter().update(std::move(obs), options_.covariance_form);
       } else {
-        iterated_update(slam, landmark, offset, reading.range_bearing, R);
+        iterated_update(slam, model, reading.range_bearing, R);
       }
       slam.filter().set_mean_entry(2, wrap_angle(slam.filter().mean()(2)));
     }
@@ -194,29 +244,44 @@ class KnownAssociationUpdater {
   }
 
  private:
+  // A new landmark from the inverse model, through the current calibration estimate;
+  // its cross-covariances with pose and calibration follow from the Jacobians.
+  static void initialize(RangeBearingSlam& slam, const RangeBearingReading& reading, Eigen::Index calibration,
+                         const Eigen::Matrix2d& R) {
+    Eigen::Vector2d z = reading.range_bearing;
+    Eigen::Matrix2d dz_dcalibration = Eigen::Matrix2d::Zero();
+    if (calibration >= 0) {
+      const double scale = 1.0 + slam.filter().mean()(calibration);
+      dz_dcalibration = Eigen::Vector2d(-z.x() / (scale * scale), -1.0).asDiagonal();
+      z = Eigen::Vector2d(z.x() / scale, z.y() - slam.filter().mean()(calibration + 1));
+    }
+    Eigen::Matrix<double, 2, 3> G_pose;
+    Eigen::Matrix2d G_z;
+    const Eigen::Vector2d position = slam.config().sensor.inverse(slam.pose(), z, &G_pose, &G_z);
+    std::vector<JacobianBlock> G_x{{0, 0, G_pose}};
+    if (calibration >= 0) G_x.push_back({0, calibration, G_z * dz_dcalibration});
+    slam.filter().add_landmark(reading.landmark, position, G_x, G_z, R);
+  }
+
   // Iterated EKF (Gauss-Newton on the posterior): relinearise at the latest iterate,
-  // always correcting the prior. The state is small (3 + 2 x 15), so copying the
+  // always correcting the prior. The state is small (3 + 2 x 15 + 2), so copying the
   // filter is cheap.
-  void iterated_update(RangeBearingSlam& slam, const Eigen::Vector2d& prior_landmark, Eigen::Index offset,
-                       const Eigen::Vector2d& z, const Eigen::Matrix2d& R) {
+  void iterated_update(RangeBearingSlam& slam, const ReadingModel& model, const Eigen::Vector2d& z,
+                       const Eigen::Matrix2d& R) {
     const EkfSlam prior = slam.filter();
-    const Eigen::Vector3d pose0 = prior.platform_mean();
-    Eigen::Vector3d pose = pose0;
-    Eigen::Vector2d landmark = prior_landmark;
+    const Eigen::VectorXd x0 = prior.mean();
+    Eigen::VectorXd x = x0;
     EkfSlam posterior = prior;
     for (int i = 0; i < options_.iterations; ++i) {
-      LinearizedObservation obs = linearize_at(slam, pose, landmark, offset, z, R);
+      LinearizedObservation obs = linearize_reading(slam.config().sensor, model, x, x, z, R);
       // v_i = z - h(x_i) - H_i (x_0 - x_i)
-      Eigen::Vector3d dpose = pose0 - pose;
-      dpose.z() = wrap_angle(dpose.z());
-      Eigen::VectorXd correction = obs.H[0].J * dpose;
-      if (offset >= 0) correction += obs.H[1].J * (prior_landmark - landmark);
-      obs.innovation -= correction;
+      Eigen::VectorXd dx = x0 - x;
+      dx(2) = wrap_angle(dx(2));
+      for (const auto& block : obs.H) obs.innovation -= block.J * dx.segment(block.col, block.J.cols());
       obs.innovation(1) = wrap_angle(obs.innovation(1));
       posterior = prior;
       posterior.update(std::move(obs), options_.covariance_form);
-      pose = posterior.platform_mean();
-      if (offset >= 0) landmark = posterior.mean().segment<2>(offset);
+      x = posterior.mean();
     }
     slam.filter() = posterior;
   }
@@ -224,6 +289,7 @@ class KnownAssociationUpdater {
   const MrclamSlamOptions& options_;
   const MrclamDataset* map_;
   std::unordered_map<LandmarkId, Eigen::Vector2d> first_landmark_;
+  std::unordered_map<LandmarkId, std::deque<double>> recent_readings_;
   double gate_;
   double robust_;
 };
@@ -248,6 +314,8 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   config.batch_update = options.batch_update;
   RangeBearingSlam slam(config, start.pose, Eigen::Vector3d(1e-3, 1e-3, 1e-3).cwiseAbs2().asDiagonal());
   KnownAssociationUpdater updater(options, known_map ? &dataset : nullptr);
+  const bool known_association = known_map || options.association == MrclamAssociation::kKnown;
+  if (known_association && options.estimate_camera_calibration) updater.add_camera_calibration(slam, noise);
 
   MrclamSlamResult result;
   result.robot = robot;
@@ -268,7 +336,6 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   std::vector<RangeBearingReading> known;
   std::vector<Eigen::Vector2d> unknown;
   std::vector<int> unknown_subjects;
-  const bool known_association = known_map || options.association == MrclamAssociation::kKnown;
   for (std::size_t i = start.first_event; i < total; ++i) {
     const MrclamEvent& event = stream.events[i];
     const auto t0 = Clock::now();
@@ -294,7 +361,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
       }
       result.readings += static_cast<long>(known.size());
       if (known_association) {
-        updater.observe(slam, known, result, pre_update_pose);
+        updater.observe(slam, event.time, known, result, pre_update_pose);
       } else {
         const ScanStatistics stats =
             slam.observe_unknown(unknown, options.association == MrclamAssociation::kJcbb
@@ -337,7 +404,12 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     }
   }
   result.filter_seconds = std::chrono::duration<double>(filter_time).count();
-  if (known_map) return result;
+  if (known_map) {
+    if (slam.filter().has_landmark(kCameraCalibrationId)) {
+      result.camera_calibration = slam.filter().landmark_mean(kCameraCalibrationId);
+    }
+    return result;
+  }
 
   std::map<LandmarkId, int> majority;
   for (const auto& [id, histogram] : subjects_of) {
@@ -353,7 +425,11 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     ++result.associated_readings;
     if (majority[id] != subject) ++result.wrong_associations;
   }
+  if (slam.filter().has_landmark(kCameraCalibrationId)) {
+    result.camera_calibration = slam.filter().landmark_mean(kCameraCalibrationId);
+  }
   for (const auto& slot : slam.filter().landmarks()) {
+    if (slot.id == kCameraCalibrationId) continue;
     MrclamLandmarkEstimate estimate;
     estimate.id = slot.id;
     estimate.subject = known_association        ? static_cast<int>(slot.id)
@@ -408,15 +484,36 @@ std::vector<Eigen::Vector3d> mrclam_dead_reckoning(const MrclamDataset& dataset,
   return poses;
 }
 
-double mrclam_ate_rmse(const MrclamSlamResult& result, const std::vector<Eigen::Vector3d>& poses_at_truth) {
+namespace {
+
+double position_rmse(const Eigen::Matrix2Xd& estimate, const Eigen::Matrix2Xd& reference) {
+  return std::sqrt((estimate - reference).colwise().squaredNorm().mean());
+}
+
+double aligned_position_rmse(const Eigen::Matrix2Xd& estimate, const Eigen::Matrix2Xd& reference,
+                             Alignment2d* alignment_out = nullptr) {
+  const Alignment2d alignment = umeyama_alignment_2d(estimate, reference, false);
+  if (alignment_out != nullptr) *alignment_out = alignment;
+  const Eigen::Matrix2Xd aligned = (alignment.rotation * estimate).colwise() + alignment.translation;
+  return position_rmse(aligned, reference);
+}
+
+void positions(const std::vector<Eigen::Vector3d>& poses, Eigen::Matrix2Xd& out) {
+  out.resize(2, static_cast<Eigen::Index>(poses.size()));
+  for (std::size_t k = 0; k < poses.size(); ++k) out.col(static_cast<Eigen::Index>(k)) = poses[k].head<2>();
+}
+
+}  // namespace
+
+double mrclam_ate_rmse(const MrclamSlamResult& result, const std::vector<Eigen::Vector3d>& poses_at_truth,
+                       bool se2_aligned) {
   if (poses_at_truth.size() != result.truth_poses.size() || poses_at_truth.empty()) {
     throw std::invalid_argument("mrclam_ate_rmse: one pose per ground-truth time is needed");
   }
-  double sum = 0.0;
-  for (std::size_t k = 0; k < poses_at_truth.size(); ++k) {
-    sum += (poses_at_truth[k].head<2>() - result.truth_poses[k].head<2>()).squaredNorm();
-  }
-  return std::sqrt(sum / static_cast<double>(poses_at_truth.size()));
+  Eigen::Matrix2Xd estimate, reference;
+  positions(poses_at_truth, estimate);
+  positions(result.truth_poses, reference);
+  return se2_aligned ? aligned_position_rmse(estimate, reference) : position_rmse(estimate, reference);
 }
 
 MrclamRunMetrics mrclam_metrics(const MrclamSlamResult& result) {
@@ -424,15 +521,12 @@ MrclamRunMetrics mrclam_metrics(const MrclamSlamResult& result) {
   const std::size_t n = result.truth_poses.size();
   metrics.poses = n;
   if (n == 0) return metrics;
-  Eigen::Matrix2Xd estimate(2, n), reference(2, n);
-  for (std::size_t k = 0; k < n; ++k) {
-    estimate.col(static_cast<Eigen::Index>(k)) = result.estimates_at_truth[k].head<2>();
-    reference.col(static_cast<Eigen::Index>(k)) = result.truth_poses[k].head<2>();
-  }
-  metrics.ate_rmse = std::sqrt((estimate - reference).colwise().squaredNorm().mean());
-  const Alignment2d alignment = umeyama_alignment_2d(estimate, reference, false);
-  Eigen::Matrix2Xd aligned = (alignment.rotation * estimate).colwise() + alignment.translation;
-  metrics.ate_aligned_rmse = std::sqrt((aligned - reference).colwise().squaredNorm().mean());
+  Eigen::Matrix2Xd estimate, reference;
+  positions(result.estimates_at_truth, estimate);
+  positions(result.truth_poses, reference);
+  metrics.ate_rmse = position_rmse(estimate, reference);
+  Alignment2d alignment;
+  metrics.ate_aligned_rmse = aligned_position_rmse(estimate, reference, &alignment);
   double raw = 0.0, moved = 0.0;
   for (const auto& l : result.landmarks) {
     if (!l.has_truth) continue;

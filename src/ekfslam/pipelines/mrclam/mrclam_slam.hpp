@@ -42,6 +42,16 @@ struct MrclamSlamOptions {
   double robust_probability = 0.95;
   /// Known association: iterations of the iterated EKF per reading (1 = plain EKF).
   int iterations = 2;
+  /// Correlated camera errors: a reading of a landmark read N times in the last
+  /// `correlation_window` seconds (itself included) has its variance scaled by
+  /// (1 - rho) + rho N (rho from the noise model, per component), so that N strongly
+  /// correlated readings count for about one, while a reading after a long gap (a
+  /// loop closure) keeps its full weight. 0 switches it off.
+  double correlation_window = 5.0;
+  /// Known association: estimate the camera's own range scale error and bearing bias
+  /// online (two random constants in the state, priors from the calibration robots'
+  /// spread): the per-camera part of the error the leave-one-out fit cannot know.
+  bool estimate_camera_calibration = false;
   /// Known association: first-estimates Jacobians (FEJ-EKF, Huang et al. 2010) for
   /// the propagation and the updates; overrides `iterations`.
   bool first_estimates_jacobians = false;
@@ -85,6 +95,8 @@ struct MrclamSlamResult {
   long wrong_associations = 0;
   long readings = 0, updates = 0, rejected = 0, downweighted = 0, initialized = 0, removed = 0;
   long first_estimate_resets = 0;  ///< FEJ re-anchorings
+  /// The camera calibration estimated online (range scale error, bearing bias [rad]).
+  Eigen::Vector2d camera_calibration = Eigen::Vector2d::Zero();
   MrclamStreamCounts stream_counts;
   double filter_seconds = 0.0;
   std::size_t events = 0;
@@ -119,7 +131,9 @@ struct MrclamRunMetrics {
 };
 MrclamRunMetrics mrclam_metrics(const MrclamSlamResult& result);
 
-/// ATE RMSE (no alignment) of poses at result.truth_times, e.g. of dead reckoning.
-double mrclam_ate_rmse(const MrclamSlamResult& result, const std::vector<Eigen::Vector3d>& poses_at_truth);
+/// ATE RMSE of other poses at result.truth_times (e.g. dead reckoning), raw or
+/// after their own SE(2) alignment.
+double mrclam_ate_rmse(const MrclamSlamResult& result, const std::vector<Eigen::Vector3d>& poses_at_truth,
+                       bool se2_aligned = false);
 
 }  // namespace ekfslam::pipelines
