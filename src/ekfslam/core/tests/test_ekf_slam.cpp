@@ -156,7 +156,10 @@ TEST_P(UpdateForms, SparseUpdateMatchesDenseKalmanUpdate) {
 
 INSTANTIATE_TEST_SUITE_P(StandardAndJoseph, UpdateForms,
                          ::testing::Values(CovarianceUpdateForm::kStandard,
-                                           CovarianceUpdateForm::kJoseph));
+                                           CovarianceUpdateForm::kJoseph),
+                         [](const ::testing::TestParamInfo<CovarianceUpdateForm>& info) {
+                           return info.param == CovarianceUpdateForm::kJoseph ? "Joseph" : "Standard";
+                         });
 
 TEST(EkfSlam, BatchUpdateEqualsSequentialForLinearModels) {
   // For a linear model z = H x + v, one batch update and the same updates in sequence
