@@ -301,9 +301,7 @@ MrclamNoiseModel calibrate_mrclam_noise(const MrclamDataset& dataset, const std:
   if (options.fit_latency) {
     // The latency that best lines up short windows of logged turning with the Vicon
     // heading change (turn rate is the sharper signal; speed changes slowly).
-    double best_cost = std::numeric_limits<double>::infinity();
-    for (int step = 0; step <= 40; ++step) {
-      const double latency = 0.01 * step;
+    auto cost_of = [&](double latency) {
       double sxx = 0.0, sxy = 0.0, syy = 0.0;
       for (std::size_t k = 0; k < robots.size(); ++k) {
         for (const auto& w : odometry_windows(dataset.robot(robots[k]), truths[k], 0.5, latency, 7)) {
@@ -312,7 +310,22 @@ MrclamNoiseModel calibrate_mrclam_noise(const MrclamDataset& dataset, const std:
           syy += w.true_turn * w.true_turn;
         }
       }
-      const double cost = sxx > 0.0 ? syy - sxy * sxy / sxx : syy;  // residual after the best scale
+      return sxx > 0.0 ? syy - sxy * sxy / sxx : syy;  // residual after the best scale
+    };
+    // Coarse (0.05 s over 0..0.4 s), then fine (0.01 s) around the best.
+    double best_cost = std::numeric_limits<double>::infinity();
+    for (int step = 0; step <= 8; ++step) {
+      const double cost = cost_of(0.05 * step);
+      if (cost < best_cost) {
+        best_cost = cost;
+        model.odometry_latency = 0.05 * step;
+      }
+    }
+    const double coarse = model.odometry_latency;
+    for (int step = -4; step <= 4; ++step) {
+      const double latency = coarse + 0.01 * step;
+      if (step == 0 || latency < 0.0) continue;
+      const double cost = cost_of(latency);
       if (cost < best_cost) {
         best_cost = cost;
         model.odometry_latency = latency;
