@@ -13,6 +13,9 @@
 //
 // run_mrclam_localization is the yardstick: the same filter localising against the
 // surveyed (true) landmark map instead of building one.
+//
+// docs/mrclam_slam.md has the measurements behind each part of the model, what did
+// not help, and the per-robot figures.
 
 #include <Eigen/Core>
 #include <functional>
