@@ -2,6 +2,8 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <cmath>
+#include <limits>
 
 #include "ekfslam/core/chi_square.hpp"
 
@@ -10,6 +12,26 @@ namespace ekfslam::association {
 using Eigen::Index;
 using Eigen::MatrixXd;
 
+double chi_square_gate(double probability, Index dof) {
+  struct Gates {
+    double probability;
+    std::vector<double> of_dof;  // NaN = not computed yet
+  };
+  thread_local std::vector<Gates> cache;
+  auto it = std::find_if(cache.begin(), cache.end(),
+                         [&](const Gates& g) { return g.probability == probability; });
+  if (it == cache.end()) {
+    if (cache.size() >= 8) cache.erase(cache.begin());
+    cache.push_back({probability, {}});
+    it = cache.end() - 1;
+  }
+  const auto d = static_cast<std::size_t>(std::max<Index>(dof, 0));
+  if (it->of_dof.size() <= d) it->of_dof.resize(d + 1, std::numeric_limits<double>::quiet_NaN());
+  double& gate = it->of_dof[d];
+  if (std::isnan(gate)) gate = chi_square_quantile(probability, static_cast<double>(dof));
+  return gate;
+}
+
 CompatibilityTable individual_compatibility(const EkfSlam& filter, std::size_t reading_count,
                                             const std::vector<LandmarkId>& landmarks,
                                             const LinearizeFunction& linearize,
@@ -17,16 +39,7 @@ CompatibilityTable individual_compatibility(const EkfSlam& filter, std::size_t r
   CompatibilityTable table;
   table.gate_probability = options.gate_probability;
   table.candidates.resize(reading_count);
-  // Quantiles by dof, computed once per dof seen (observations are 1-6 dof in practice).
-  std::vector<double> gate_of_dof;
-  auto gate = [&](Index dof) {
-    const auto d = static_cast<std::size_t>(dof);
-    if (gate_of_dof.size() <= d) gate_of_dof.resize(d + 1, -1.0);
-    if (gate_of_dof[d] < 0.0) {
-      gate_of_dof[d] = chi_square_quantile(options.gate_probability, static_cast<double>(dof));
-    }
-    return gate_of_dof[d];
-  };
+  auto gate = [&](Index dof) { return chi_square_gate(options.gate_probability, dof); };
   for (std::size_t i = 0; i < reading_count; ++i) {
     auto& list = table.candidates[i];
     for (const LandmarkId id : landmarks) {
@@ -95,8 +108,7 @@ bool jointly_compatible(const EkfSlam& filter, const CompatibilityTable& table,
                         const Association& association, double probability) {
   const LinearizedObservation joint = stack_pairings(table, association);
   if (joint.size() == 0) return true;
-  return filter.mahalanobis_squared(joint) <=
-         chi_square_quantile(probability, static_cast<double>(joint.size()));
+  return filter.mahalanobis_squared(joint) <= chi_square_gate(probability, joint.size());
 }
 
 }  // namespace ekfslam::association

@@ -28,6 +28,11 @@ namespace ekfslam::association {
 /// "No landmark": the reading stays unpaired (new landmark, clutter, ambiguous).
 inline constexpr LandmarkId kNoLandmark = -1;
 
+/// chi_square_quantile(probability, dof), memoised per thread: the association asks
+/// for the same few gates every scan, and each quantile costs a bisection of the
+/// incomplete gamma function (tens of microseconds).
+double chi_square_gate(double probability, Eigen::Index dof);
+
 /// Linearises reading `reading` as an observation of landmark `landmark` at the
 /// current mean: innovation z - h(x), Jacobian blocks, noise. Returns nothing when
 /// that landmark cannot have produced the reading at all (behind a camera, under

@@ -4,7 +4,6 @@
 #include <cmath>
 #include <unordered_map>
 
-#include "ekfslam/core/chi_square.hpp"
 
 namespace ekfslam::association {
 
@@ -54,8 +53,7 @@ class JcbbSearch {
     u_ = VectorXd::Zero(max_m_);
     gate_of_dof_.assign(static_cast<std::size_t>(total_dim + 1), 0.0);
     for (Index dof = 1; dof <= total_dim; ++dof) {
-      gate_of_dof_[static_cast<std::size_t>(dof)] =
-          chi_square_quantile(options.joint_probability, static_cast<double>(dof));
+      gate_of_dof_[static_cast<std::size_t>(dof)] = chi_square_gate(options.joint_probability, dof);
     }
     choice_.assign(table.reading_count(), -1);
     alive_.assign(order_.size() + 1, std::vector<char>(flat_count_, 1));

@@ -35,7 +35,11 @@
 //    struck pairing deeper down when the readings in between add less distance than
 //    the threshold grows; the look-ahead forgoes those marginal hypotheses (the
 //    result is still jointly compatible, with at most the plain search's pairings;
-//    the unit tests measure how often they differ). Off = the paper's search;
+//    the unit tests measure how often they differ). Measured on the crowded
+//    simulator (400 landmarks, ~25 readings a scan) it visits 15-20 % fewer nodes
+//    (a third fewer on the worst scan) but each node tests every remaining
+//    candidate, so a scan costs 1.4-1.9x more: off by default, i.e. the paper's
+//    search;
 //  * readings are visited fewest-candidates first, candidates nearest first, so
 //    the first leaf is the sequential-compatibility nearest neighbour hypothesis;
 //  * the node cap: when `max_nodes` nodes have been visited (and a leaf has been
@@ -60,7 +64,7 @@ struct JcbbOptions {
   /// hypothesis found so far (see above). 0 = no cap.
   std::size_t max_nodes = 20000;
   /// Forward checking, see above. false = the plain search of the paper.
-  bool look_ahead = true;
+  bool look_ahead = false;
   /// The paper explores the "reading unpaired" branch only when it could add
   /// pairings, so a tie in pairings goes to the lowest joint distance among the
   /// hypotheses visited, not among all. true also explores branches that can only

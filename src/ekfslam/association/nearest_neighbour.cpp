@@ -5,7 +5,6 @@
 #include <unordered_set>
 
 #include "ekfslam/association/assignment.hpp"
-#include "ekfslam/core/chi_square.hpp"
 
 namespace ekfslam::association {
 
@@ -62,8 +61,8 @@ Association global_nearest_neighbour(const CompatibilityTable& table) {
   for (std::size_t i = 0; i < table.reading_count(); ++i) {
     if (!table.has_candidate(i)) continue;
     rows.push_back(i);
-    const double gate = chi_square_quantile(
-        table.gate_probability, static_cast<double>(table.candidates[i].front().observation.size()));
+    const double gate =
+        chi_square_gate(table.gate_probability, table.candidates[i].front().observation.size());
     gate_of_row.push_back(gate);
     max_gate = std::max(max_gate, gate);
     for (const Candidate& c : table.candidates[i]) {

@@ -423,6 +423,7 @@ TEST(Jcbb, MatchesExhaustiveSearchOnRandomScenes) {
     plain.max_nodes = 0;
     JcbbOptions ahead;
     ahead.max_nodes = 0;
+    ahead.look_ahead = true;
     JcbbOptions ties = plain;
     ties.exhaustive_ties = true;
     const Association a = joint_compatibility_branch_and_bound(scene.filter, table, plain);

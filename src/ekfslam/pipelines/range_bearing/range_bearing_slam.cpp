@@ -120,7 +120,7 @@ bool RangeBearingSlam::note_rejection(LandmarkId id, const Eigen::Vector2d& rang
 
 ScanStatistics RangeBearingSlam::observe_known(const std::vector<RangeBearingReading>& readings) {
   ScanStatistics stats;
-  const double gate = chi_square_quantile(config_.gate_probability, 2.0);
+  const double gate = association::chi_square_gate(config_.gate_probability, 2);
   std::vector<LinearizedObservation> batch;
   for (const auto& reading : readings) {
     if (!filter_.has_landmark(reading.landmark)) {
@@ -190,7 +190,7 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   const std::size_t n = readings.size();
   stats.assigned.assign(n, -1);
   stats.tentative_ids.assign(n, -1);
-  const double gate = chi_square_quantile(config_.gate_probability, 2.0);
+  const double gate = association::chi_square_gate(config_.gate_probability, 2);
 
   // 1. Candidates: mapped landmarks near the footprint (a Euclidean pre-selection,
   //    O(landmarks) cheap tests, so a map of hundreds costs little), and which of
@@ -225,11 +225,17 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
     }
   }
 
-  // 2. Individual compatibility, then the association proper.
-  std::vector<Eigen::Vector2d> placed(n);
+  // 2. Individual compatibility, then the association proper. A reading with no
+  //    usable range (noise can push a very close one below zero) is rejected.
+  std::vector<char> usable(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    usable[i] = readings[i].allFinite() &&
+                readings[i].x() > 10.0 * models::RangeBearingSensor::kMinimumRange;
+  }
+  std::vector<Eigen::Vector2d> placed(n, Eigen::Vector2d::Zero());
   if (std::isfinite(config_.association_radius)) {
     for (std::size_t i = 0; i < n; ++i) {
-      placed[i] = config_.sensor.inverse(filter_.platform_mean(), readings[i]);
+      if (usable[i]) placed[i] = config_.sensor.inverse(filter_.platform_mean(), readings[i]);
     }
   }
   association::CompatibilityOptions options;
@@ -244,6 +250,7 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   }
   const association::LinearizeFunction linearize_pair =
       [&](std::size_t i, LandmarkId id) -> std::optional<LinearizedObservation> {
+    if (!usable[i]) return std::nullopt;
     return linearize(id, readings[i]);
   };
   const association::CompatibilityTable table =
@@ -339,6 +346,10 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   std::vector<std::size_t> fresh;
   for (std::size_t i = 0; i < n; ++i) {
     if (chosen.candidate_of_reading[i] >= 0) continue;
+    if (!usable[i]) {
+      ++stats.rejected;
+      continue;
+    }
     if (table.has_candidate(i)) {
       ++stats.ambiguous;
       ++stats.rejected;

@@ -71,6 +71,8 @@ Sim2dUnknownResult run_sim2d_unknown(const sim::Simulation2d& simulation,
     result.removed += stats.removed;
     result.capped_scans += stats.association_complete ? 0 : 1;
     result.max_nodes = std::max(result.max_nodes, stats.association_nodes);
+    result.total_nodes += stats.association_nodes;
+    result.pairs_tested += stats.pairs_tested;
     result.assigned.push_back(std::move(stats.assigned));
     result.tentative_ids.push_back(std::move(stats.tentative_ids));
     result.estimated_poses.push_back(slam.pose());

@@ -29,6 +29,8 @@ struct Sim2dUnknownResult {
        outliers = 0;
   long capped_scans = 0;           ///< scans where JCBB hit its node cap
   std::size_t max_nodes = 0;       ///< most JCBB nodes in one scan
+  std::size_t total_nodes = 0;     ///< JCBB nodes over the run
+  std::size_t pairs_tested = 0;    ///< (reading, landmark) pairs scored over the run
   double filter_seconds = 0.0;     ///< thread CPU time in predict + observe_unknown
   double max_scan_seconds = 0.0;   ///< slowest scan
   double association_seconds = 0.0;      ///< of filter_seconds, candidates + association
