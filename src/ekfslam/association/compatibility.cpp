@@ -60,7 +60,8 @@ CompatibilityTable individual_compatibility(const EkfSlam& filter, std::size_t r
     std::stable_sort(list.begin(), list.end(), [](const Candidate& a, const Candidate& b) {
       return a.distance_squared < b.distance_squared;
     });
-    if (options.max_candidates_per_reading > 0 && list.size() > options.max_candidates_per_reading) {
+    if (options.max_candidates_per_reading > 0 &&
+        list.size() > options.max_candidates_per_reading) {
       list.resize(options.max_candidates_per_reading);
     }
   }
@@ -81,7 +82,8 @@ MatrixXd cross_covariance(const EkfSlam& filter, const LinearizedObservation& a,
   for (const auto& ba : a.H) {
     for (const auto& bb : b.H) {
       C.block(ba.row, bb.row, ba.J.rows(), bb.J.rows()).noalias() +=
-          ba.J * filter.covariance_block(ba.col, bb.col, ba.J.cols(), bb.J.cols()) * bb.J.transpose();
+          ba.J * filter.covariance_block(ba.col, bb.col, ba.J.cols(), bb.J.cols()) *
+          bb.J.transpose();
     }
   }
   return C;

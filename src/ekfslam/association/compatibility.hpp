@@ -58,9 +58,9 @@ struct CompatibilityOptions {
 /// One individually compatible pairing of a reading.
 struct Candidate {
   LandmarkId landmark = kNoLandmark;
-  double distance_squared = 0.0;     ///< v^T S^-1 v
-  LinearizedObservation observation; ///< as linearised for this landmark
-  Eigen::MatrixXd S;                 ///< its innovation covariance H P H^T + R
+  double distance_squared = 0.0;      ///< v^T S^-1 v
+  LinearizedObservation observation;  ///< as linearised for this landmark
+  Eigen::MatrixXd S;                  ///< its innovation covariance H P H^T + R
 };
 
 struct CompatibilityTable {

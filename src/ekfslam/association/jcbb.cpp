@@ -4,7 +4,6 @@
 #include <cmath>
 #include <unordered_map>
 
-
 namespace ekfslam::association {
 
 using Eigen::Index;
@@ -233,8 +232,8 @@ class JcbbSearch {
       if (!can_improve(pairings_ + pairable_from(k, alive), d2_)) return;
     }
     const std::size_t reading = order_[k];
-    const int left_after = look_ahead ? pairable_from(k + 1, alive)
-                                      : static_cast<int>(order_.size() - k - 1);
+    const int left_after =
+        look_ahead ? pairable_from(k + 1, alive) : static_cast<int>(order_.size() - k - 1);
     const auto& list = table_.candidates[reading];
     for (std::size_t c = 0; c < list.size(); ++c) {
       if (should_stop()) return;

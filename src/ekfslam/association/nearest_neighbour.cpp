@@ -44,7 +44,8 @@ Association nearest_neighbour(const CompatibilityTable& table, bool one_to_one) 
   std::unordered_set<LandmarkId> taken;
   for (const Pair& p : pairs) {
     if (a.candidate_of_reading[p.reading] >= 0) continue;
-    const LandmarkId id = table.candidates[p.reading][static_cast<std::size_t>(p.candidate)].landmark;
+    const LandmarkId id =
+        table.candidates[p.reading][static_cast<std::size_t>(p.candidate)].landmark;
     if (!taken.insert(id).second) continue;
     pair(a, table, p.reading, p.candidate);
   }
@@ -66,7 +67,8 @@ Association global_nearest_neighbour(const CompatibilityTable& table) {
     gate_of_row.push_back(gate);
     max_gate = std::max(max_gate, gate);
     for (const Candidate& c : table.candidates[i]) {
-      if (column_of.emplace(c.landmark, static_cast<Eigen::Index>(landmark_of_column.size())).second) {
+      if (column_of.emplace(c.landmark, static_cast<Eigen::Index>(landmark_of_column.size()))
+              .second) {
         landmark_of_column.push_back(c.landmark);
       }
     }

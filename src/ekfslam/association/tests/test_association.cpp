@@ -77,8 +77,9 @@ CompatibilityTable hand_table(const std::vector<std::vector<std::pair<LandmarkId
       c.observation.innovation = Eigen::Vector2d::Zero();  // 2 dof, for the gates
       list.push_back(c);
     }
-    std::sort(list.begin(), list.end(),
-              [](const Candidate& a, const Candidate& b) { return a.distance_squared < b.distance_squared; });
+    std::sort(list.begin(), list.end(), [](const Candidate& a, const Candidate& b) {
+      return a.distance_squared < b.distance_squared;
+    });
     table.candidates.push_back(list);
   }
   return table;
@@ -110,9 +111,9 @@ TEST(IndividualCompatibility, DistancesMatchTheFilterAndAreGatedAndSorted) {
 
   // A tighter gate drops the farther candidate; the cap keeps only the best one.
   CompatibilityOptions tight;
-  tight.gate_probability = chi_square_cdf(0.5 * (table.candidates[0][0].distance_squared +
-                                                 table.candidates[0][1].distance_squared),
-                                          2.0);
+  tight.gate_probability = chi_square_cdf(
+      0.5 * (table.candidates[0][0].distance_squared + table.candidates[0][1].distance_squared),
+      2.0);
   EXPECT_EQ(scene.table(tight).candidates[0].size(), 1u);
   CompatibilityOptions capped;
   capped.max_candidates_per_reading = 1;
@@ -245,10 +246,10 @@ TEST(Assignment, HungarianMatchesBruteForceOnRandomMatrices) {
 // wrong landmark; only the four readings taken together reveal the common shift.
 struct ShiftedRobot : Scene {
   ShiftedRobot() : Scene(Vector3d(0, 0, 0), Vector3d(0.3, 0.3, 0.01)) {
-    add_landmark(100, Vector2d(10, 0), 0.05);   // A
-    add_landmark(101, Vector2d(10, 1), 0.05);   // B
-    add_landmark(102, Vector2d(10, 2), 0.05);   // C
-    add_landmark(103, Vector2d(6, -6), 0.05);   // D
+    add_landmark(100, Vector2d(10, 0), 0.05);  // A
+    add_landmark(101, Vector2d(10, 1), 0.05);  // B
+    add_landmark(102, Vector2d(10, 2), 0.05);  // C
+    add_landmark(103, Vector2d(6, -6), 0.05);  // D
     const Vector3d true_pose(0, -1, 0);
     for (const Vector2d& l : {Vector2d(10, 0), Vector2d(10, 1), Vector2d(10, 2), Vector2d(6, -6)}) {
       read(true_pose, l);
@@ -294,8 +295,9 @@ TEST(Jcbb, ShiftedRobotFoolsNearestNeighbourButNotJcbb) {
   // Dispatch.
   EXPECT_EQ(associate(scene.filter, table, AssociationMethod::kJcbb).landmark_of_reading,
             scene.truth);
-  EXPECT_EQ(associate(scene.filter, table, AssociationMethod::kNearestNeighbour).landmark_of_reading,
-            nn.landmark_of_reading);
+  EXPECT_EQ(
+      associate(scene.filter, table, AssociationMethod::kNearestNeighbour).landmark_of_reading,
+      nn.landmark_of_reading);
 }
 
 TEST(Jcbb, TwoCloseLandmarksSwappedByAHeadingError) {
@@ -337,7 +339,8 @@ TEST(Jcbb, MaximisesPairingsThenMinimisesJointDistance) {
   const Association more = joint_compatibility_branch_and_bound(scene.filter, scene.table());
   EXPECT_EQ(more.landmark_of_reading, (std::vector<LandmarkId>{1, 2, kNoLandmark}));
   // Nothing to associate.
-  const Association empty = joint_compatibility_branch_and_bound(scene.filter, CompatibilityTable{});
+  const Association empty =
+      joint_compatibility_branch_and_bound(scene.filter, CompatibilityTable{});
   EXPECT_EQ(empty.pairings, 0);
   EXPECT_TRUE(empty.landmark_of_reading.empty());
 }
@@ -358,7 +361,8 @@ Scene random_scene(std::mt19937_64& rng, int landmarks, int seen, int clutter) {
     truth.push_back(p + 0.05 * Vector2d(normal(rng), normal(rng)));
     scene.add_landmark(i, p, 0.05);
   }
-  const Vector3d true_pose(sigma.x() * normal(rng), sigma.y() * normal(rng), sigma.z() * normal(rng));
+  const Vector3d true_pose(sigma.x() * normal(rng), sigma.y() * normal(rng),
+                           sigma.z() * normal(rng));
   for (int i = 0; i < seen; ++i) {
     Vector2d z = scene.sensor.observe(true_pose, truth[static_cast<std::size_t>(i)]);
     z += Vector2d(0.1 * normal(rng), 0.01 * normal(rng));
@@ -456,10 +460,11 @@ TEST(Jcbb, MatchesExhaustiveSearchOnRandomScenes) {
   RecordProperty("same_d2", same_d2);
   RecordProperty("same_d2_exhaustive_ties", same_d2_ties);
   RecordProperty("look_ahead_differs", look_ahead_differs);
-  std::printf("of %d: pairings optimal %d (plain) %d (look-ahead); lowest distance %d (plain) "
-              "%d (exhaustive ties); look-ahead differs %d\n",
-              trials, same_pairings_plain, same_pairings_look_ahead, same_d2, same_d2_ties,
-              look_ahead_differs);
+  std::printf(
+      "of %d: pairings optimal %d (plain) %d (look-ahead); lowest distance %d (plain) "
+      "%d (exhaustive ties); look-ahead differs %d\n",
+      trials, same_pairings_plain, same_pairings_look_ahead, same_d2, same_d2_ties,
+      look_ahead_differs);
   // The paper's search tests each prefix of a hypothesis against the threshold for
   // its own dof, so in rare scenes the largest jointly compatible set has a prefix
   // that fails; and its "unpaired" branch is only explored when it can add pairings,
@@ -508,9 +513,10 @@ TEST(Jcbb, NodeCapStopsACrowdedSearchAndFallsBackToTheFirstDescent) {
   one.max_nodes = 1;
   const Association first = joint_compatibility_branch_and_bound(scene.filter, table, one);
   EXPECT_FALSE(first.complete);
-  EXPECT_EQ(first.nodes, static_cast<std::size_t>(std::count_if(
-                             table.candidates.begin(), table.candidates.end(),
-                             [](const auto& l) { return !l.empty(); })) + 1);
+  EXPECT_EQ(first.nodes,
+            static_cast<std::size_t>(std::count_if(table.candidates.begin(), table.candidates.end(),
+                                                   [](const auto& l) { return !l.empty(); })) +
+                1);
   std::vector<std::size_t> order;
   for (std::size_t i = 0; i < table.reading_count(); ++i) {
     if (table.has_candidate(i)) order.push_back(i);

@@ -1,13 +1,13 @@
 #include "ekfslam/pipelines/range_bearing/range_bearing_slam.hpp"
 
-#include "ekfslam/core/angles.hpp"
-#include "ekfslam/core/chi_square.hpp"
-#include "ekfslam/models/unicycle.hpp"
-
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <ctime>
+
+#include "ekfslam/core/angles.hpp"
+#include "ekfslam/core/chi_square.hpp"
+#include "ekfslam/models/unicycle.hpp"
 
 namespace ekfslam::pipelines {
 
@@ -99,7 +99,8 @@ bool RangeBearingSlam::consider_new_landmark(LandmarkId id, const Eigen::Vector2
   const Eigen::Vector2d difference = position - candidate.position;
   const double d2 = difference.dot((candidate.covariance + covariance).ldlt().solve(difference));
   if (d2 > gate) {
-    candidate = Candidate{position, covariance, 1};  // the older reading was the odd one out, or this one is
+    // The older reading was the odd one out, or this one is.
+    candidate = Candidate{position, covariance, 1};
     return false;
   }
   if (++candidate.agreeing < config_.confirmations_to_initialize) return false;
@@ -389,7 +390,8 @@ void RangeBearingSlam::handle_new_readings(const std::vector<Eigen::Vector2d>& r
     }
   }
   // One reading per tentative, nearest first.
-  std::stable_sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.d2 < b.d2; });
+  std::stable_sort(pairs.begin(), pairs.end(),
+                   [](const Pair& a, const Pair& b) { return a.d2 < b.d2; });
   std::vector<int> tentative_of(fresh.size(), -1);
   std::vector<char> tentative_taken(tentatives_.size(), 0);
   for (const Pair& p : pairs) {

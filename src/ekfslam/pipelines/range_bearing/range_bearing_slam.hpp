@@ -25,8 +25,8 @@ struct RangeBearingReading {
 
 struct RangeBearingSlamConfig {
   // Odometry noise of the unicycle controls (v, omega), per reading.
-  double sigma_speed = 0.1;       ///< m/s
-  double sigma_turn_rate = 0.035; ///< rad/s
+  double sigma_speed = 0.1;        ///< m/s
+  double sigma_turn_rate = 0.035;  ///< rad/s
   // Sensor noise; `measurement_noise`, when set, overrides it per reading
   // (e.g. range noise growing with distance).
   double sigma_range = 0.1;       ///< m
@@ -59,7 +59,7 @@ struct RangeBearingSlamConfig {
   /// landmark is a candidate and the seldom-seen removal is off (nothing is ever
   /// predicted out of view).
   double max_range = std::numeric_limits<double>::infinity();  ///< m
-  double field_of_view = 2.0 * std::numbers::pi;                ///< rad, centred on the sensor heading
+  double field_of_view = 2.0 * std::numbers::pi;  ///< rad, centred on the sensor heading
   /// Mapped landmarks up to this far (m) outside the footprint are still candidates,
   /// for the pose and map errors.
   double candidate_margin = 3.0;
@@ -93,12 +93,12 @@ using association::AssociationMethod;
 
 /// What one scan did to the filter.
 struct ScanStatistics {
-  int updated = 0;      ///< readings fused into known landmarks
-  int initialized = 0;  ///< new landmarks
-  int rejected = 0;     ///< readings failing the gate
-  int tentative = 0;    ///< readings held for a landmark not yet confirmed
-  int removed = 0;      ///< landmarks dropped after repeated rejections
-  double nis_sum = 0.0; ///< sum of the accepted readings' NIS (2 dof each)
+  int updated = 0;       ///< readings fused into known landmarks
+  int initialized = 0;   ///< new landmarks
+  int rejected = 0;      ///< readings failing the gate
+  int tentative = 0;     ///< readings held for a landmark not yet confirmed
+  int removed = 0;       ///< landmarks dropped after repeated rejections
+  double nis_sum = 0.0;  ///< sum of the accepted readings' NIS (2 dof each)
 
   // Filled by observe_unknown only; the vectors have one entry per reading.
   /// The mapped landmark the reading updated; -1 if none (new, tentative or rejected).
@@ -120,10 +120,10 @@ struct ScanStatistics {
 
 /// A landmark seen but not yet confirmed by observe_unknown.
 struct TentativeLandmark {
-  LandmarkId id = -1;  ///< the id it will have in the map
-  Eigen::Vector2d position = Eigen::Vector2d::Zero();      ///< placement of its latest reading
-  Eigen::Matrix2d covariance = Eigen::Matrix2d::Zero();    ///< of that placement
-  int agreeing = 1;     ///< readings so far, the first included
+  LandmarkId id = -1;                                    ///< the id it will have in the map
+  Eigen::Vector2d position = Eigen::Vector2d::Zero();    ///< placement of its latest reading
+  Eigen::Matrix2d covariance = Eigen::Matrix2d::Zero();  ///< of that placement
+  int agreeing = 1;                                      ///< readings so far, the first included
   long first_scan = 0;  ///< observe_unknown scan counter at its first reading
   long last_scan = 0;
 };

@@ -28,8 +28,7 @@ RangeBearingSlamConfig matched_unknown_config(const sim::Sim2dConfig& config) {
 }
 
 Sim2dUnknownResult run_sim2d_unknown(const sim::Simulation2d& simulation,
-                                     const RangeBearingSlamConfig& config,
-                                     AssociationMethod method,
+                                     const RangeBearingSlamConfig& config, AssociationMethod method,
                                      const Eigen::Vector3d& initial_sigma) {
   // The same prior draw as run_sim2d_slam.
   std::mt19937_64 prior_rng(simulation.config.seed * 0x2545F4914F6CDD1DULL + 3);
@@ -149,7 +148,8 @@ AssociationScore score_associations(const sim::Simulation2d& simulation,
     const std::int64_t t = it == truth.end() ? kClutter : it->second;
     if (t == kClutter) ++score.clutter_landmarks;
     double nearest = std::numeric_limits<double>::infinity();
-    for (const auto& p : simulation.world.landmarks) nearest = std::min(nearest, (p - l.mean).norm());
+    for (const auto& p : simulation.world.landmarks)
+      nearest = std::min(nearest, (p - l.mean).norm());
     if (nearest > match_radius) ++score.unmatched_landmarks;
     if (t != kClutter && ++maps_to[t] > 1) ++score.duplicate_landmarks;
   }

@@ -27,12 +27,12 @@ struct Sim2dUnknownResult {
   std::vector<LandmarkEstimate> landmarks;
   long readings = 0, updates = 0, initialized = 0, rejected = 0, ambiguous = 0, removed = 0,
        outliers = 0;
-  long capped_scans = 0;           ///< scans where JCBB hit its node cap
-  std::size_t max_nodes = 0;       ///< most JCBB nodes in one scan
-  std::size_t total_nodes = 0;     ///< JCBB nodes over the run
-  std::size_t pairs_tested = 0;    ///< (reading, landmark) pairs scored over the run
-  double filter_seconds = 0.0;     ///< thread CPU time in predict + observe_unknown
-  double max_scan_seconds = 0.0;   ///< slowest scan
+  long capped_scans = 0;                 ///< scans where JCBB hit its node cap
+  std::size_t max_nodes = 0;             ///< most JCBB nodes in one scan
+  std::size_t total_nodes = 0;           ///< JCBB nodes over the run
+  std::size_t pairs_tested = 0;          ///< (reading, landmark) pairs scored over the run
+  double filter_seconds = 0.0;           ///< thread CPU time in predict + observe_unknown
+  double max_scan_seconds = 0.0;         ///< slowest scan
   double association_seconds = 0.0;      ///< of filter_seconds, candidates + association
   double max_association_seconds = 0.0;  ///< slowest scan's association
 };
@@ -40,9 +40,9 @@ struct Sim2dUnknownResult {
 /// Runs SLAM with unknown correspondences; the start pose is drawn exactly as
 /// run_sim2d_slam draws it, so the two runs on one simulation are comparable.
 Sim2dUnknownResult run_sim2d_unknown(const sim::Simulation2d& simulation,
-                                     const RangeBearingSlamConfig& config,
-                                     AssociationMethod method,
-                                     const Eigen::Vector3d& initial_sigma = Eigen::Vector3d(0.01, 0.01,
+                                     const RangeBearingSlamConfig& config, AssociationMethod method,
+                                     const Eigen::Vector3d& initial_sigma = Eigen::Vector3d(0.01,
+                                                                                            0.01,
                                                                                             0.002));
 
 /// The associations of a run against the truth. Each filter landmark (mapped,
@@ -51,17 +51,17 @@ Sim2dUnknownResult run_sim2d_unknown(const sim::Simulation2d& simulation,
 /// updated a mapped landmark is wrong if it is garbage or came from another true
 /// landmark.
 struct AssociationScore {
-  long assigned = 0;           ///< readings that updated a mapped landmark
-  long wrong = 0;              ///< of those, wrong (garbage ones included)
-  long outliers_assigned = 0;  ///< garbage readings that updated a landmark (in `wrong`)
-  long good_readings = 0;      ///< readings that are not garbage
-  long good_paired = 0;        ///< of those, paired with their own true landmark
-  int map_landmarks = 0;       ///< in the final map
-  int clutter_landmarks = 0;   ///< final map landmarks made mostly of garbage readings
-  int unmatched_landmarks = 0; ///< final map landmarks with no true landmark within match_radius
-  int duplicate_landmarks = 0; ///< final map landmarks beyond the first for one true landmark
-  int true_landmarks_seen = 0; ///< true landmarks with at least one good reading
-  double ate_rmse = 0.0;       ///< position RMSE over the steps, m (same frame by construction)
+  long assigned = 0;            ///< readings that updated a mapped landmark
+  long wrong = 0;               ///< of those, wrong (garbage ones included)
+  long outliers_assigned = 0;   ///< garbage readings that updated a landmark (in `wrong`)
+  long good_readings = 0;       ///< readings that are not garbage
+  long good_paired = 0;         ///< of those, paired with their own true landmark
+  int map_landmarks = 0;        ///< in the final map
+  int clutter_landmarks = 0;    ///< final map landmarks made mostly of garbage readings
+  int unmatched_landmarks = 0;  ///< final map landmarks with no true landmark within match_radius
+  int duplicate_landmarks = 0;  ///< final map landmarks beyond the first for one true landmark
+  int true_landmarks_seen = 0;  ///< true landmarks with at least one good reading
+  double ate_rmse = 0.0;        ///< position RMSE over the steps, m (same frame by construction)
 
   double wrong_rate() const {
     return assigned > 0 ? static_cast<double>(wrong) / static_cast<double>(assigned) : 0.0;

@@ -203,9 +203,9 @@ void print(const char* what, const Scored& s, int steps) {
       what, s.score.wrong, s.score.assigned, s.score.wrong_rate(),
       static_cast<double>(s.score.good_paired) / static_cast<double>(s.score.good_readings),
       s.score.map_landmarks, s.score.clutter_landmarks, s.score.unmatched_landmarks,
-      s.score.duplicate_landmarks, s.score.ate_rmse,
-      1e6 * s.result.association_seconds / steps, 1e3 * s.result.max_association_seconds,
-      1e6 * s.result.filter_seconds / steps, s.result.max_nodes, s.result.capped_scans);
+      s.score.duplicate_landmarks, s.score.ate_rmse, 1e6 * s.result.association_seconds / steps,
+      1e3 * s.result.max_association_seconds, 1e6 * s.result.filter_seconds / steps,
+      s.result.max_nodes, s.result.capped_scans);
 }
 
 // The README world, six seeds. Bounds:
@@ -269,8 +269,8 @@ TEST(Sim2dUnknown, CrowdedWorldJcbbBeatsNearestNeighbour) {
   EXPECT_LT(5.0 * jcbb.score.wrong_rate(), nn.score.wrong_rate());
   EXPECT_EQ(jcbb.score.duplicate_landmarks, 0);
   EXPECT_LT(jcbb.score.ate_rmse, 1.5 * known_ate(simulation));
-  const double pairs_per_reading = static_cast<double>(jcbb.result.pairs_tested) /
-                                   static_cast<double>(jcbb.result.readings);
+  const double pairs_per_reading =
+      static_cast<double>(jcbb.result.pairs_tested) / static_cast<double>(jcbb.result.readings);
   std::printf("pairs scored per reading %.1f of a map of %d\n", pairs_per_reading,
               jcbb.score.map_landmarks);
   EXPECT_LT(pairs_per_reading, 0.2 * jcbb.score.map_landmarks);
@@ -303,7 +303,8 @@ TEST(Sim2dUnknown, SparseNoisyScansJcbbBeatsGreedyAndGlobalNearestNeighbour) {
     for (int m = 0; m < 4; ++m) {
       const Scored s = run(simulation, methods[m]);
       print(("sparse seed " + std::to_string(seed) + " " +
-             std::string(association::method_name(methods[m]))).c_str(),
+             std::string(association::method_name(methods[m])))
+                .c_str(),
             s, simulation.config.steps);
       wrong[m] += s.score.wrong;
       assigned[m] += s.score.assigned;
@@ -313,7 +314,9 @@ TEST(Sim2dUnknown, SparseNoisyScansJcbbBeatsGreedyAndGlobalNearestNeighbour) {
       }
     }
   }
-  auto rate = [&](int m) { return static_cast<double>(wrong[m]) / static_cast<double>(assigned[m]); };
+  auto rate = [&](int m) {
+    return static_cast<double>(wrong[m]) / static_cast<double>(assigned[m]);
+  };
   EXPECT_LT(rate(3), 0.25 * rate(0));
   EXPECT_LT(rate(3), 0.5 * rate(1));
   EXPECT_LT(rate(3), 0.7 * rate(2));
@@ -366,8 +369,7 @@ TEST(Sim2dUnknown, ClutterDoesNotEnterTheMap) {
     open.detection_min_visible = 0;
     open.probation_scans = 0;
     const Scored unguarded = run(simulation, AssociationMethod::kJcbb, open);
-    print(("clutter seed " + std::to_string(seed) + " unguarded").c_str(), unguarded,
-          config.steps);
+    print(("clutter seed " + std::to_string(seed) + " unguarded").c_str(), unguarded, config.steps);
     EXPECT_GT(unguarded.score.clutter_landmarks, 20);
   }
 }
