@@ -113,10 +113,14 @@ class RatioReporter : public benchmark::ConsoleReporter {
   void ReportRuns(const std::vector<Run>& runs) override {
     ConsoleReporter::ReportRuns(runs);
     for (const auto& run : runs) {
-      if (run.run_type != Run::RT_Iteration) continue;
-      times_[run.benchmark_name()] = run.GetAdjustedRealTime();  // in the run's time unit (us)
+      // With --benchmark_repetitions the median is the figure; otherwise the one run.
+      const bool median = run.run_type == Run::RT_Aggregate && run.aggregate_name == "median";
+      if (!(median || run.run_type == Run::RT_Iteration)) continue;
+      const std::string key = run.run_name.function_name + "/" + run.run_name.args;
+      // CPU time: the code is single-threaded, and CPU time is robust to a busy machine.
+      times_[key] = run.GetAdjustedCPUTime();  // in the run's time unit (us)
       const auto it = run.counters.find("n");
-      if (it != run.counters.end()) sizes_[run.benchmark_name()] = it->second.value;
+      if (it != run.counters.end()) sizes_[key] = it->second.value;
     }
   }
   void print_ratios() const {
@@ -128,7 +132,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
       const auto it = sizes_.find(name);
       return it == sizes_.end() ? std::nan("") : it->second;
     };
-    std::printf("\n== ratios from this run ==\n");
+    std::printf("\n== ratios from this run (CPU time) ==\n");
     for (int N : {10, 100, 1000}) {
       const std::string arg = fmt::format("/{}", N);
       std::printf("dense / sparse update at N=%-5d : %10.1f x\n", N,
@@ -142,7 +146,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
                   a, b, n_ratio, get("BM_SparseUpdate" + sb) / get("BM_SparseUpdate" + sa),
                   n_ratio * n_ratio, get("BM_Predict" + sb) / get("BM_Predict" + sa), n_ratio);
     }
-    std::printf("sparse update at N=1000: %.3f ms (target < 2 ms)\n",
+    std::printf("sparse update at N=1000: %.3f ms CPU time (target < 2 ms)\n",
                 get("BM_SparseUpdate/1000") / 1000.0);
   }
 

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numeric>
 #include <stdexcept>
 
 #include <mrpt/obs/CActionRobotMovement2D.h>
@@ -188,10 +189,12 @@ FilterRun run_mrpt(const std::vector<MrptPair>& pairs, const MrptFilterOptions& 
     slam.getCurrentRobotPose(pose);
     run.poses.emplace_back(pose.mean.x(), pose.mean.y(), pose.mean.phi());
     run.max_state_size = std::max<std::size_t>(run.max_state_size, static_cast<std::size_t>(x.size()));
+    run.landmark_counts.push_back(static_cast<std::size_t>(x.size() - 3) / 2);
     if (options.progress && k >= next_progress) {
-      fmt::print(stderr, "\r  MRPT    {:3.0f} % ({} landmarks)", 100.0 * static_cast<double>(k) / static_cast<double>(pairs.size()),
-                 (x.size() - 3) / 2);
-      next_progress = k + pairs.size() / 20 + 1;
+      fmt::print(stderr, "\r  MRPT    {:3.0f} % (step {}, {} landmarks, {:.1f} s)",
+                 100.0 * static_cast<double>(k) / static_cast<double>(pairs.size()), k, (x.size() - 3) / 2,
+                 std::accumulate(run.step_seconds.begin(), run.step_seconds.end(), 0.0));
+      next_progress = k + pairs.size() / 100 + 1;
     }
   }
   if (options.progress) fmt::print(stderr, "\r  MRPT    100 %                      \n");
@@ -285,6 +288,7 @@ FilterRun run_ekfslam(const std::vector<Step>& steps, const EkfslamFilterOptions
     run.step_seconds.push_back(std::chrono::duration<double>(t1 - t0).count());
     run.poses.push_back(slam.pose());
     run.max_state_size = std::max<std::size_t>(run.max_state_size, static_cast<std::size_t>(slam.filter().dim()));
+    run.landmark_counts.push_back(slam.filter().landmark_count());
     if (options.progress && k >= next_progress) {
       fmt::print(stderr, "\r  ekfslam {:3.0f} % ({} landmarks)", 100.0 * static_cast<double>(k) / static_cast<double>(steps.size()),
                  slam.filter().landmark_count());

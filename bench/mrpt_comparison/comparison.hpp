@@ -99,6 +99,7 @@ struct FilterRun {
   std::vector<double> step_seconds;          ///< wall time of each step
   double total_seconds = 0.0;
   std::size_t max_state_size = 0;
+  std::vector<std::size_t> landmark_counts;  ///< map size after each step
   long rejected = 0;  ///< readings the ekfslam gate refused (MRPT never refuses)
 };
 
@@ -220,6 +221,7 @@ struct CommonOptions {
   std::string association = "jcbb";  ///< victoria: jcbb | nn
   int repeat = 1;                  ///< run each filter this many times, keep the fastest timing
   std::string kf_method;           ///< override of the ini's KF method (empty = the ini's)
+  long mrpt_max_steps = 0;         ///< victoria: MRPT runs on the first N steps only (0 = all)
 };
 
 int run_mrpt_demo_mode(const CommonOptions& options);

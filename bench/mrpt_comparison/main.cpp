@@ -29,6 +29,10 @@ int main(int argc, char** argv) {
                  "MRPT .ini with [RangeBearingKFSLAM] and [RangeBearingKFSLAM_KalmanFilter] "
                  "(default: config_files/kf-slam/EKF-SLAM_test_2d.ini)");
   app.add_option("--max-steps", options.max_steps, "Stop after this many filter steps (0 = all)")->capture_default_str();
+  app.add_option("--mrpt-max-steps", options.mrpt_max_steps,
+                 "victoria: run MRPT on the first N scans only (its cost grows with the cube of the map); "
+                 "ekfslam's figures are given over the same scans and over all of them (0 = MRPT on all)")
+      ->capture_default_str();
   app.add_option("--association", options.association, "victoria: jcbb | nn (MRPT assocJCBB / assocNN)")
       ->capture_default_str()
       ->check(CLI::IsMember({"jcbb", "nn"}));

@@ -162,7 +162,7 @@ GpsPairs positions_at_gps(const std::vector<GpsFix>& gps, const std::vector<doub
 
 struct VictoriaFigures {
   std::string name;
-  double gps_rmse = 0.0, gps_max = 0.0;
+  double gps_rmse = 0.0, gps_median = 0.0, gps_max = 0.0;
   std::size_t gps_fixes = 0;
   std::size_t landmarks = 0;
   std::size_t steps = 0;
@@ -171,26 +171,33 @@ struct VictoriaFigures {
   double final_max_step_us = 0.0;  ///< mean of the last 5 % of the steps (the map is largest)
 };
 
-VictoriaFigures figures_of(const FilterRun& run, const std::vector<Step>& steps, const std::vector<GpsFix>& gps) {
+/// Figures over the first `count` steps of a run (all if count is 0 or too large).
+VictoriaFigures figures_of(const FilterRun& run, const std::vector<Step>& steps, const std::vector<GpsFix>& gps,
+                           std::size_t count = 0) {
+  if (count == 0 || count > run.poses.size()) count = run.poses.size();
   VictoriaFigures f;
   f.name = run.name;
   std::vector<double> times;
-  for (const Step& s : steps) times.push_back(s.time);
-  const GpsPairs pairs = positions_at_gps(gps, times, run.poses);
+  for (std::size_t k = 0; k < count; ++k) times.push_back(steps[k].time);
+  const std::vector<Eigen::Vector3d> poses(run.poses.begin(), run.poses.begin() + static_cast<std::ptrdiff_t>(count));
+  const GpsPairs pairs = positions_at_gps(gps, times, poses);
   if (pairs.gps.size() >= 3) {
     const AteResult ate = planar_ate(pairs.gps, pairs.estimate, AlignmentMode::kSE2);
     f.gps_rmse = ate.statistics.rmse;
+    f.gps_median = ate.statistics.median;
     f.gps_max = ate.statistics.max;
   }
   f.gps_fixes = pairs.gps.size();
-  f.landmarks = run.landmarks.size();
-  f.steps = run.step_seconds.size();
-  f.total_seconds = run.total_seconds;
-  f.mean_step_us = mean_microseconds(run.step_seconds);
-  f.median_step_us = median_microseconds(run.step_seconds);
-  const std::size_t tail = std::max<std::size_t>(1, run.step_seconds.size() / 20);
-  f.final_max_step_us = mean_microseconds(
-      std::vector<double>(run.step_seconds.end() - static_cast<std::ptrdiff_t>(tail), run.step_seconds.end()));
+  f.landmarks = count > 0 ? run.landmark_counts[count - 1] : 0;
+  f.steps = count;
+  const std::vector<double> seconds(run.step_seconds.begin(),
+                                    run.step_seconds.begin() + static_cast<std::ptrdiff_t>(count));
+  for (double x : seconds) f.total_seconds += x;
+  f.mean_step_us = mean_microseconds(seconds);
+  f.median_step_us = median_microseconds(seconds);
+  const std::size_t tail = std::max<std::size_t>(1, seconds.size() / 20);
+  f.final_max_step_us =
+      mean_microseconds(std::vector<double>(seconds.end() - static_cast<std::ptrdiff_t>(tail), seconds.end()));
   return f;
 }
 
@@ -201,7 +208,11 @@ int run_victoria_mode(const CommonOptions& options) {
   const VictoriaParkData data = read_victoria_park(directory);
   const std::vector<VictoriaEvent> events = victoria_event_stream(data);
   const VictoriaConversion conversion = default_conversion();
-  const VictoriaSteps input = victoria_steps(events, conversion, options.max_steps);
+  VictoriaSteps input = victoria_steps(events, conversion, options.max_steps);
+  // MRPT would drop the motion before the first scan (no prediction with an empty map).
+  Eigen::Vector3d initial_pose = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d initial_covariance = Eigen::Matrix3d::Zero();
+  fold_first_increment(input.steps, initial_pose, initial_covariance);
   std::size_t readings = 0;
   for (const Step& s : input.steps) readings += s.readings.size();
 
@@ -217,6 +228,8 @@ int run_victoria_mode(const CommonOptions& options) {
   mrpt_options.data_assoc_method = jcbb ? "assocJCBB" : "assocNN";
   mrpt_options.data_assoc_IC_chi2_thres = conversion.gate_probability;
   mrpt_options.progress = true;
+  mrpt_options.initial_pose = initial_pose;
+  mrpt_options.initial_covariance = initial_covariance;
   if (!options.kf_method.empty()) mrpt_options.kf_method = options.kf_method;
   const MrptNoise noise = mrpt_noise(mrpt_options);
 
@@ -233,15 +246,20 @@ int run_victoria_mode(const CommonOptions& options) {
              noise.std_sensor_range, noise.std_sensor_yaw, noise.data_assoc_method, "metricMaha",
              noise.data_assoc_IC_chi2_thres, noise.kf_method);
 
+  const std::size_t mrpt_steps =
+      options.mrpt_max_steps > 0 ? std::min<std::size_t>(static_cast<std::size_t>(options.mrpt_max_steps), input.steps.size())
+                                 : input.steps.size();
+  const bool prefix = mrpt_steps < input.steps.size();
   std::vector<MrptPair> pairs;
-  pairs.reserve(input.steps.size());
-  for (const Step& s : input.steps) pairs.push_back(step_to_mrpt(s));
+  pairs.reserve(mrpt_steps);
+  for (std::size_t k = 0; k < mrpt_steps; ++k) pairs.push_back(step_to_mrpt(input.steps[k]));
 
-  std::vector<VictoriaFigures> figures;
+  const std::string method = jcbb ? "JCBB" : "NN";
+  std::vector<VictoriaFigures> on_prefix, on_all;
   {
-    const FilterRun run = run_mrpt(pairs, mrpt_options);
-    figures.push_back(figures_of(run, input.steps, input.gps));
-    figures.back().name = fmt::format("MRPT CRangeBearingKFSLAM2D ({})", jcbb ? "assocJCBB" : "assocNN");
+    FilterRun run = run_mrpt(pairs, mrpt_options);
+    on_prefix.push_back(figures_of(run, input.steps, input.gps));
+    on_prefix.back().name = fmt::format("MRPT CRangeBearingKFSLAM2D (assoc{}, {})", method, noise.kf_method);
   }
   for (const bool mrpt_map : {false, true}) {
     EkfslamFilterOptions ekf;
@@ -254,10 +272,17 @@ int run_victoria_mode(const CommonOptions& options) {
     ekf.max_range = conversion.max_range;
     ekf.field_of_view = std::numbers::pi;
     ekf.progress = true;
+    ekf.initial_pose = initial_pose;
+    ekf.initial_covariance = initial_covariance;
     const FilterRun run = run_ekfslam(input.steps, ekf);
-    figures.push_back(figures_of(run, input.steps, input.gps));
-    figures.back().name = fmt::format("ekfslam observe_unknown ({}), same steps{}", jcbb ? "JCBB" : "NN",
-                                      mrpt_map ? ", MRPT's map management" : "");
+    const std::string name = fmt::format("ekfslam observe_unknown ({}), same steps{}", method,
+                                         mrpt_map ? ", MRPT's map management" : "");
+    on_prefix.push_back(figures_of(run, input.steps, input.gps, mrpt_steps));
+    on_prefix.back().name = name;
+    if (prefix) {
+      on_all.push_back(figures_of(run, input.steps, input.gps));
+      on_all.back().name = name;
+    }
   }
 #if COMPARE_MRPT_HAS_VICTORIA_PIPELINE
   if (options.max_steps <= 0) {
@@ -267,7 +292,7 @@ int run_victoria_mode(const CommonOptions& options) {
     const pipelines::VictoriaSlamResult result = pipelines::run_victoria_slam(data, slam);
     fmt::print(stderr, "\r  pipeline 100 %\n");
     VictoriaFigures f;
-    f.name = fmt::format("ekfslam run_victoria_slam ({})", jcbb ? "JCBB" : "NN");
+    f.name = fmt::format("ekfslam run_victoria_slam ({}), every event", method);
     std::vector<Eigen::Vector3d> gps, estimate;
     for (std::size_t k = 0; k < result.gps_positions.size(); ++k) {
       gps.emplace_back(result.gps_positions[k].x(), result.gps_positions[k].y(), 0.0);
@@ -276,6 +301,7 @@ int run_victoria_mode(const CommonOptions& options) {
     if (gps.size() >= 3) {
       const AteResult ate = planar_ate(gps, estimate, AlignmentMode::kSE2);
       f.gps_rmse = ate.statistics.rmse;
+      f.gps_median = ate.statistics.median;
       f.gps_max = ate.statistics.max;
     }
     f.gps_fixes = gps.size();
@@ -285,27 +311,34 @@ int run_victoria_mode(const CommonOptions& options) {
     f.mean_step_us = result.scans > 0 ? 1e6 * result.filter_seconds / static_cast<double>(result.scans) : 0.0;
     f.median_step_us = -1.0;
     f.final_max_step_us = -1.0;
-    figures.push_back(f);
+    (prefix ? on_all : on_prefix).push_back(f);
   }
 #endif
 
-  const double mrpt_total = figures.front().total_seconds;
-  std::vector<TableRow> rows;
-  for (const VictoriaFigures& f : figures) {
-    rows.push_back({f.name,
-                    {fmt::format("{:.2f} m", f.gps_rmse), fmt::format("{:.2f} m", f.gps_max), fmt::format("{}", f.gps_fixes),
-                     fmt::format("{}", f.landmarks), fmt::format("{}", f.steps),
-                     format_duration(1e-6 * f.mean_step_us),
-                     f.median_step_us >= 0.0 ? format_duration(1e-6 * f.median_step_us) : "-",
-                     f.final_max_step_us >= 0.0 ? format_duration(1e-6 * f.final_max_step_us) : "-",
-                     format_duration(f.total_seconds), fmt::format("{:.2f}", mrpt_total / f.total_seconds)}});
-  }
-  fmt::print("\n");
-  print_table({"Victoria Park", "GPS RMSE (SE2)", "GPS max", "fixes", "landmarks", "steps", "time/step mean",
-               "median", "last 5 %", "total", "MRPT/this"},
-              rows);
-  fmt::print("\ntime ratio MRPT / ekfslam (same steps): {:.2f}; with MRPT's map management (same map growth): {:.2f}\n",
-             mrpt_total / figures[1].total_seconds, mrpt_total / figures[2].total_seconds);
+  auto print_figures = [](const std::string& title, const std::vector<VictoriaFigures>& figures) {
+    const double reference = figures.front().total_seconds;
+    std::vector<TableRow> rows;
+    for (const VictoriaFigures& f : figures) {
+      rows.push_back({f.name,
+                      {fmt::format("{:.2f} m", f.gps_rmse), fmt::format("{:.2f} m", f.gps_median),
+                       fmt::format("{:.2f} m", f.gps_max),
+                       fmt::format("{}", f.gps_fixes), fmt::format("{}", f.landmarks), fmt::format("{}", f.steps),
+                       format_duration(1e-6 * f.mean_step_us),
+                       f.median_step_us >= 0.0 ? format_duration(1e-6 * f.median_step_us) : "-",
+                       f.final_max_step_us >= 0.0 ? format_duration(1e-6 * f.final_max_step_us) : "-",
+                       format_duration(f.total_seconds), fmt::format("{:.2f}", reference / f.total_seconds)}});
+    }
+    fmt::print("\n");
+    print_table({title, "GPS RMSE (SE2)", "GPS median", "GPS max", "fixes", "landmarks", "steps", "time/step mean",
+                 "median", "last 5 %", "total", "row 1/this"},
+                rows);
+  };
+  print_figures(fmt::format("Victoria Park, first {} scans", mrpt_steps), on_prefix);
+  fmt::print("\ntime ratio MRPT / ekfslam over the same {} scans: {:.2f} (ekfslam's map management), {:.2f} "
+             "(MRPT's map management)\n",
+             mrpt_steps, on_prefix[0].total_seconds / on_prefix[1].total_seconds,
+             on_prefix[0].total_seconds / on_prefix[2].total_seconds);
+  if (!on_all.empty()) print_figures(fmt::format("Victoria Park, all {} scans (ekfslam only)", input.steps.size()), on_all);
   return 0;
 }
 

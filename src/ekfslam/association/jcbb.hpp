@@ -24,22 +24,20 @@
 //    the best, or can only tie it with a joint distance (which never decreases as
 //    pairings are added) already no better; the "unpaired" branch, as in the paper,
 //    only when it can add pairings (`exhaustive_ties` to search ties fully);
-//  * look-ahead (forward checking, `look_ahead`): once a first hypothesis leaves some
-//    reading unpaired, each node tests the remaining readings' free candidates
-//    against its hypothesis, strikes those that fail for its whole subtree and
-//    bounds with the readings that still have one. Without it, a scan with u
-//    unpairable readings (a new landmark next to a mapped one, clutter) makes the
-//    search try every way of leaving u readings out; with it, such readings are
-//    found dead after the first few pairings and the bound closes. The price: the
+//  * look-ahead (forward checking, `look_ahead`, off by default): once a first
+//    hypothesis leaves some reading unpaired, each node tests the remaining
+//    readings' free candidates against its hypothesis, strikes those that fail for
+//    its whole subtree and bounds with the readings that still have one, so
+//    unpairable readings (a new landmark next to a mapped one, clutter) are found
+//    dead early instead of being left out in every combination. The price: the
 //    chi-square threshold grows with the dof, so the plain tree could still accept a
 //    struck pairing deeper down when the readings in between add less distance than
 //    the threshold grows; the look-ahead forgoes those marginal hypotheses (the
-//    result is still jointly compatible, with at most the plain search's pairings;
-//    the unit tests measure how often they differ). Measured on the crowded
-//    simulator (400 landmarks, ~25 readings a scan) it visits 15-20 % fewer nodes
-//    (a third fewer on the worst scan) but each node tests every remaining
-//    candidate, so a scan costs 1.4-1.9x more: off by default, i.e. the paper's
-//    search;
+//    result is still jointly compatible; on the unit tests' random scenes it changed
+//    1 answer in 200). Measured on the crowded simulator (400 landmarks, ~25
+//    readings a scan) it visits only 15-20 % fewer nodes (a third fewer on the worst
+//    scan) while each node tests every remaining candidate, so a scan costs 1.4-1.9x
+//    more: hence off, i.e. the paper's search;
 //  * readings are visited fewest-candidates first, candidates nearest first, so
 //    the first leaf is the sequential-compatibility nearest neighbour hypothesis;
 //  * the node cap: when `max_nodes` nodes have been visited (and a leaf has been
@@ -61,8 +59,10 @@ struct JcbbOptions {
   /// chi-square quantile of this probability for its total dof.
   double joint_probability = 0.9999;
   /// Interpretation-tree nodes to visit at most before falling back to the best
-  /// hypothesis found so far (see above). 0 = no cap.
-  std::size_t max_nodes = 20000;
+  /// hypothesis found so far (see above). 0 = no cap. A node costs ~10 us with 25
+  /// readings in the hypothesis, so the default bounds a scan near 0.1 s; the most
+  /// any scan of the crowded and sparse-scan simulator runs needed was 3436.
+  std::size_t max_nodes = 10000;
   /// Forward checking, see above. false = the plain search of the paper.
   bool look_ahead = false;
   /// The paper explores the "reading unpaired" branch only when it could add

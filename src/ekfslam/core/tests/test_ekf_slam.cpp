@@ -154,12 +154,15 @@ TEST_P(UpdateForms, SparseUpdateMatchesDenseKalmanUpdate) {
   }
 }
 
+// A named function, not a lambda: gtest's macro already names its parameter `info`.
+std::string update_form_name(const ::testing::TestParamInfo<CovarianceUpdateForm>& form) {
+  return form.param == CovarianceUpdateForm::kJoseph ? "Joseph" : "Standard";
+}
+
 INSTANTIATE_TEST_SUITE_P(StandardAndJoseph, UpdateForms,
                          ::testing::Values(CovarianceUpdateForm::kStandard,
                                            CovarianceUpdateForm::kJoseph),
-                         [](const ::testing::TestParamInfo<CovarianceUpdateForm>& info) {
-                           return info.param == CovarianceUpdateForm::kJoseph ? "Joseph" : "Standard";
-                         });
+                         update_form_name);
 
 TEST(EkfSlam, BatchUpdateEqualsSequentialForLinearModels) {
   // For a linear model z = H x + v, one batch update and the same updates in sequence

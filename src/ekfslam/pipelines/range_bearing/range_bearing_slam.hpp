@@ -44,9 +44,11 @@ struct RangeBearingSlamConfig {
   int max_consecutive_rejections = 5;
   /// One batched update per scan instead of one update per reading.
   /// observe_unknown: the scan's pairings are linearised once at the prior mean and
-  /// fused in one update; sequential (the default) re-linearises each reading after
-  /// the previous one, which measured slightly more accurate on the simulator (see
-  /// the pipeline tests), so it stays the default for both.
+  /// fused in one update; sequential (the default) re-linearises each reading at the
+  /// mean the previous one left. Measured with JCBB on the simulator: the same to 1 %
+  /// in the normal world; with sparse, noisy scans sequential made fewer wrong
+  /// associations on each of six seeds (1.1 % against 1.8 %; one batch run lost track
+  /// and duplicated 73 landmarks), ATE mixed. So sequential stays the default.
   bool batch_update = false;
   CovarianceUpdateForm covariance_form = CovarianceUpdateForm::kStandard;
   models::RangeBearingSensor sensor;  ///< mount offset of the sensor on the body
@@ -151,7 +153,10 @@ class RangeBearingSlam {
   ///     tentative landmark enters the map after `confirmations_to_initialize`
   ///     agreeing readings within `tentative_window` scans; readings compatible with
   ///     a mapped landmark but left unpaired are rejected (`ambiguous`);
-  ///  4. landmarks seldom associated while predicted visible are removed.
+  ///  4. landmarks seldom associated while predicted visible, or not re-observed
+  ///     during their probation, are removed.
+  /// Cost: O(map) cheap distance tests, then O(readings x nearby landmarks) small
+  /// products, then the association (JCBB: see jcbb.hpp), then the updates.
   /// Landmark ids are allocated here (0, 1, ...); do not mix with observe_known ids.
   ScanStatistics observe_unknown(const std::vector<Eigen::Vector2d>& readings,
                                  AssociationMethod method = AssociationMethod::kJcbb);
