@@ -21,6 +21,8 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
+# The vision front ends (src/ekfslam/vision) call OpenCV for what it already does well.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs features2d calib3d video)
 
 add_library(ekfslam_warnings INTERFACE)
 target_compile_options(ekfslam_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
@@ -47,7 +49,7 @@ list(FILTER EKFSLAM_LIBRARY_SOURCES EXCLUDE REGEX "/tests/")
 add_library(ekfslam STATIC ${EKFSLAM_LIBRARY_SOURCES})
 target_include_directories(ekfslam PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ekfslam PUBLIC Eigen3::Eigen fmt::fmt nlohmann_json::nlohmann_json
-  PRIVATE ekfslam_warnings)
+  ${OpenCV_LIBS} PRIVATE ekfslam_warnings)
 target_compile_definitions(ekfslam PUBLIC EKFSLAM_DATASETS_DIR="${EKFSLAM_DATASETS_DIR}")
 
 add_executable(ekfslam_cli apps/ekfslam/main.cpp)

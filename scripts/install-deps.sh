@@ -6,6 +6,7 @@ packages=(
   build-essential cmake ninja-build pkg-config
   libeigen3-dev libfmt-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  libopencv-dev
 )
 # `--bench` adds what the side-by-side comparisons need (MRPT is a bench-only dependency).
 if [ "${1:-}" = "--bench" ]; then packages+=(libmrpt-dev); fi
