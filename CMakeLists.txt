@@ -32,8 +32,11 @@ if(EKFSLAM_WERROR)
   target_compile_options(ekfslam_warnings INTERFACE -Werror)
 endif()
 if(EKFSLAM_SANITIZE)
+  # GCC 12's flow analysis reports false maybe-uninitialized warnings inside libstdc++
+  # (std::regex, std::function) once the sanitizers instrument the code; the Release
+  # build keeps the warning, so real cases are still caught there.
   target_compile_options(ekfslam_warnings INTERFACE -fsanitize=address,undefined
-    -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+    -fno-sanitize-recover=undefined -fno-omit-frame-pointer -Wno-maybe-uninitialized)
   target_link_options(ekfslam_warnings INTERFACE -fsanitize=address,undefined)
 endif()
 
