@@ -1,0 +1,425 @@
+#include "ekfslam/vision/descriptors.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <stdexcept>
+
+namespace ekfslam::vision {
+namespace {
+
+// Lowe's (and OpenCV's) descriptor constants.
+constexpr int kCells = 4;                // d: cells per side
+constexpr int kOrientationBins = 8;      // n: orientation bins per cell
+constexpr int kDescriptorLength = kCells * kCells * kOrientationBins;
+constexpr float kCellWidthPerSigma = 3.0f;
+constexpr float kMagnitudeClip = 0.2f;
+constexpr int kOrientationHistogramBins = 36;
+constexpr float kOrientationSigmaPerSigma = 1.5f;
+constexpr float kOrientationRadiusPerSigma = 3.0f * kOrientationSigmaPerSigma;
+
+}  // namespace
+
+SiftDescriptorExtractor::SiftDescriptorExtractor(const SiftDescriptorOptions& options)
+    : options_(options) {
+  if (!(options_.scale > 0.0) || !std::isfinite(options_.scale) || options_.scale > 64.0) {
+    throw std::invalid_argument("SiftDescriptorExtractor: scale must be in (0, 64] px");
+  }
+  const auto sigma = static_cast<float>(options_.scale);
+  const float cell_width = kCellWidthPerSigma * sigma;
+  // The circle that holds the (d+1)-cell square at any rotation (OpenCV's radius).
+  descriptor_radius_ =
+      static_cast<int>(std::lround(cell_width * std::numbers::sqrt2_v<float> * (kCells + 1) * 0.5f));
+  orientation_radius_ = static_cast<int>(std::lround(kOrientationRadiusPerSigma * sigma));
+
+  // Weights depend on the distance from the centre only: tabulate by i^2 + j^2.
+  // Descriptor: Gaussian of sigma = d/2 cells; orientation: of sigma = 1.5 scale.
+  const float descriptor_exp_scale = -1.0f / (kCells * kCells * 0.5f * cell_width * cell_width);
+  descriptor_weight_.resize(2 * descriptor_radius_ * descriptor_radius_ + 1);
+  for (std::size_t r2 = 0; r2 < descriptor_weight_.size(); ++r2) {
+    descriptor_weight_[r2] = std::exp(static_cast<float>(r2) * descriptor_exp_scale);
+  }
+  const float orientation_sigma = kOrientationSigmaPerSigma * sigma;
+  const float orientation_exp_scale = -1.0f / (2.0f * orientation_sigma * orientation_sigma);
+  orientation_weight_.resize(2 * orientation_radius_ * orientation_radius_ + 1);
+  for (std::size_t r2 = 0; r2 < orientation_weight_.size(); ++r2) {
+    orientation_weight_[r2] = std::exp(static_cast<float>(r2) * orientation_exp_scale);
+  }
+}
+
+cv::KeyPoint SiftDescriptorExtractor::keypoint(const cv::Point2f& point, float angle_deg) const {
+  cv::KeyPoint kp(point, static_cast<float>(2.0 * options_.scale), angle_deg);
+  kp.octave = 0;
+  return kp;
+}
+
+void SiftDescriptorExtractor::prepare(const cv::Mat& grey) {
+  if (grey.empty() || grey.type() != CV_8UC1) {
+    throw std::invalid_argument("SiftDescriptorExtractor: expected a non-empty CV_8UC1 image");
+  }
+  cv::Mat grey_float;
+  grey.convertTo(grey_float, CV_32F);
+  const double blur = std::sqrt(std::max(options_.scale * options_.scale -
+                                             options_.assumed_camera_blur *
+                                                 options_.assumed_camera_blur,
+                                         0.01));
+  cv::GaussianBlur(grey_float, smoothed_, cv::Size(), blur, blur);
+  // Central differences, y pointing up (OpenCV's SIFT convention).
+  cv::Mat dx;
+  cv::Mat dy;
+  cv::Sobel(smoothed_, dx, CV_32F, 1, 0, 1);
+  cv::Sobel(smoothed_, dy, CV_32F, 0, 1, 1, -1.0);
+  cv::cartToPolar(dx, dy, magnitude_, angle_deg_, true);
+}
+
+float SiftDescriptorExtractor::dominant_orientation(int x, int y) const {
+  constexpr int n = kOrientationHistogramBins;
+  std::array<float, n + 4> raw{};  // two guard bins each side for the smoothing
+  float* histogram = raw.data() + 2;
+  // Neighbouring pixels mostly fall into one bin: alternate columns add into two
+  // histograms so that consecutive updates do not wait on each other.
+  std::array<std::array<float, n>, 2> partial{};
+  const int radius = orientation_radius_;
+  // Skip the outermost pixels, whose central differences read outside the image.
+  const int i_begin = std::max(-radius, 1 - y);
+  const int i_end = std::min(radius, magnitude_.rows - 2 - y);
+  const int j_begin = std::max(-radius, 1 - x);
+  const int j_end = std::min(radius, magnitude_.cols - 2 - x);
+  constexpr float bins_per_degree = n / 360.0f;
+  for (int i = i_begin; i <= i_end; ++i) {
+    const float* magnitude_row = magnitude_.ptr<float>(y + i) + x;
+    const float* angle_row = angle_deg_.ptr<float>(y + i) + x;
+    for (int j = j_begin; j <= j_end; ++j) {
+      // Round half up by truncation: angles are in [0, 360).
+      int bin = static_cast<int>(bins_per_degree * angle_row[j] + 0.5f);
+      if (bin >= n) bin -= n;
+      partial[j & 1][bin] += orientation_weight_[i * i + j * j] * magnitude_row[j];
+    }
+  }
+  for (int k = 0; k < n; ++k) histogram[k] = partial[0][k] + partial[1][k];
+  histogram[-1] = histogram[n - 1];
+  histogram[-2] = histogram[n - 2];
+  histogram[n] = histogram[0];
+  histogram[n + 1] = histogram[1];
+  std::array<float, n> smoothed{};
+  for (int k = 0; k < n; ++k) {
+    smoothed[k] = (histogram[k - 2] + histogram[k + 2]) * (1.0f / 16.0f) +
+                  (histogram[k - 1] + histogram[k + 1]) * (4.0f / 16.0f) +
+                  histogram[k] * (6.0f / 16.0f);
+  }
+  const int peak = static_cast<int>(std::max_element(smoothed.begin(), smoothed.end()) -
+                                    smoothed.begin());
+  const float left = smoothed[(peak + n - 1) % n];
+  const float right = smoothed[(peak + 1) % n];
+  const float curvature = left - 2.0f * smoothed[peak] + right;
+  float bin = static_cast<float>(peak);
+  if (curvature < 0.0f) bin += 0.5f * (left - right) / curvature;
+  if (bin < 0.0f) bin += n;
+  if (bin >= n) bin -= n;
+  float angle = 360.0f - (360.0f / n) * bin;
+  if (angle >= 360.0f - std::numeric_limits<float>::epsilon() * 360.0f) angle = 0.0f;
+  return angle;
+}
+
+void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out) const {
+  constexpr int d = kCells;
+  constexpr int n = kOrientationBins;
+  // OpenCV rotates the sampling grid by 360 - KeyPoint::angle.
+  float orientation = 360.0f - angle_deg;
+  if (std::abs(orientation - 360.0f) < std::numeric_limits<float>::epsilon()) orientation = 0.0f;
+  const float cell_width = kCellWidthPerSigma * static_cast<float>(options_.scale);
+  const float radians = orientation * std::numbers::pi_v<float> / 180.0f;
+  const float cos_t = std::cos(radians) / cell_width;
+  const float sin_t = std::sin(radians) / cell_width;
+  constexpr float bins_per_degree = n / 360.0f;
+
+  constexpr int histogram_length = (d + 2) * (d + 2) * (n + 2);
+  // Two histograms for alternate columns (see dominant_orientation), summed below.
+  std::array<float, 2 * histogram_length> histograms{};
+  const int radius = descriptor_radius_;
+  const int i_begin = std::max(-radius, 1 - y);
+  const int i_end = std::min(radius, magnitude_.rows - 2 - y);
+  const int j_begin = std::max(-radius, 1 - x);
+  const int j_end = std::min(radius, magnitude_.cols - 2 - x);
+  for (int i = i_begin; i <= i_end; ++i) {
+    const float* magnitude_row = magnitude_.ptr<float>(y + i) + x;
+    const float* angle_row = angle_deg_.ptr<float>(y + i) + x;
+    // Sample position in cell units on the rotated grid (the 0.5 centres cells):
+    // rbin = rbin_0 + j sin_t, cbin = cbin_0 + j cos_t, both linear in j, so the
+    // columns inside the (d+1)-cell square are one interval per row.
+    const auto fi = static_cast<float>(i);
+    const float rbin_0 = fi * cos_t + d / 2 - 0.5f;
+    const float cbin_0 = -fi * sin_t + d / 2 - 0.5f;
+    int first = j_begin;
+    int last = j_end;
+    const auto clip = [&](float start, float slope) {
+      if (std::abs(slope) < 1e-12f) {
+        if (!(start > -1.0f && start < d)) last = first - 1;
+        return;
+      }
+      float low = (-1.0f - start) / slope;
+      float high = (static_cast<float>(d) - start) / slope;
+      if (low > high) std::swap(low, high);
+      // Clamp before converting: a shallow slope puts the ends far outside int.
+      const auto bound = static_cast<float>(radius + 1);
+      first = std::max(first, static_cast<int>(std::ceil(std::clamp(low, -bound, bound))));
+      last = std::min(last, static_cast<int>(std::floor(std::clamp(high, -bound, bound))));
+    };
+    clip(rbin_0, sin_t);
+    clip(cbin_0, cos_t);
+    for (int j = first; j <= last; ++j) {
+      const auto fj = static_cast<float>(j);
+      float rbin = rbin_0 + fj * sin_t;
+      float cbin = cbin_0 + fj * cos_t;
+      // Rounding at the interval ends: the padded histogram holds (-1, d) only.
+      if (!(rbin > -1.0f && rbin < d && cbin > -1.0f && cbin < d)) continue;
+      float obin = (angle_row[j] - orientation) * bins_per_degree;  // in (-n, n)
+      const float magnitude = magnitude_row[j] * descriptor_weight_[i * i + j * j];
+      // floor by truncation of positive values (std::floor is a call without SSE4.1).
+      // (rbin + 1 may round up to d + 1 just below d: clamp.)
+      const int r0 = std::min(static_cast<int>(rbin + 1.0f) - 1, d - 1);
+      const int c0 = std::min(static_cast<int>(cbin + 1.0f) - 1, d - 1);
+      int o0 = static_cast<int>(obin + static_cast<float>(n)) - n;
+      rbin -= static_cast<float>(r0);
+      cbin -= static_cast<float>(c0);
+      obin -= static_cast<float>(o0);
+      if (o0 < 0) o0 += n;
+      if (o0 >= n) o0 -= n;
+      // Trilinear interpolation into the padded (d+2) x (d+2) x (n+2) histogram.
+      const float v_r1 = magnitude * rbin;
+      const float v_r0 = magnitude - v_r1;
+      const float v_rc11 = v_r1 * cbin;
+      const float v_rc10 = v_r1 - v_rc11;
+      const float v_rc01 = v_r0 * cbin;
+      const float v_rc00 = v_r0 - v_rc01;
+      const float v_rco111 = v_rc11 * obin;
+      const float v_rco110 = v_rc11 - v_rco111;
+      const float v_rco101 = v_rc10 * obin;
+      const float v_rco100 = v_rc10 - v_rco101;
+      const float v_rco011 = v_rc01 * obin;
+      const float v_rco010 = v_rc01 - v_rco011;
+      const float v_rco001 = v_rc00 * obin;
+      const float v_rco000 = v_rc00 - v_rco001;
+      float* histogram = histograms.data() + (j & 1) * histogram_length;
+      const int index = ((r0 + 1) * (d + 2) + c0 + 1) * (n + 2) + o0;
+      histogram[index] += v_rco000;
+      histogram[index + 1] += v_rco001;
+      histogram[index + (n + 2)] += v_rco010;
+      histogram[index + (n + 3)] += v_rco011;
+      histogram[index + (d + 2) * (n + 2)] += v_rco100;
+      histogram[index + (d + 2) * (n + 2) + 1] += v_rco101;
+      histogram[index + (d + 3) * (n + 2)] += v_rco110;
+      histogram[index + (d + 3) * (n + 2) + 1] += v_rco111;
+    }
+  }
+  float* histogram = histograms.data();
+  for (int k = 0; k < histogram_length; ++k) histogram[k] += histogram[k + histogram_length];
+  // Orientation bins are circular: fold the guard bins back.
+  for (int i = 0; i < d; ++i) {
+    for (int j = 0; j < d; ++j) {
+      const int index = ((i + 1) * (d + 2) + (j + 1)) * (n + 2);
+      histogram[index] += histogram[index + n];
+      histogram[index + 1] += histogram[index + n + 1];
+      for (int k = 0; k < n; ++k) out[(i * d + j) * n + k] = histogram[index + k];
+    }
+  }
+  // Unit length, clip large entries (illumination saturation), unit length again.
+  float norm2 = 0.0f;
+  for (int k = 0; k < kDescriptorLength; ++k) norm2 += out[k] * out[k];
+  const float threshold = std::sqrt(norm2) * kMagnitudeClip;
+  norm2 = 0.0f;
+  for (int k = 0; k < kDescriptorLength; ++k) {
+    out[k] = std::min(out[k], threshold);
+    norm2 += out[k] * out[k];
+  }
+  const float scale = 1.0f / std::max(std::sqrt(norm2), std::numeric_limits<float>::epsilon());
+  for (int k = 0; k < kDescriptorLength; ++k) out[k] *= scale;
+}
+
+SiftDescriptors SiftDescriptorExtractor::compute(const cv::Mat& grey,
+                                                 const std::vector<cv::Point2f>& points) {
+  prepare(grey);
+  SiftDescriptors result;
+  result.descriptors.create(static_cast<int>(points.size()), kDescriptorLength, CV_32F);
+  result.angles_deg.resize(points.size());
+  for (std::size_t k = 0; k < points.size(); ++k) {
+    const int x = static_cast<int>(std::lround(points[k].x));
+    const int y = static_cast<int>(std::lround(points[k].y));
+    const float angle = options_.orientation == DescriptorOrientation::kDominantGradient
+                            ? dominant_orientation(x, y)
+                            : 0.0f;
+    result.angles_deg[k] = angle;
+    describe(x, y, angle, result.descriptors.ptr<float>(static_cast<int>(k)));
+  }
+  return result;
+}
+
+SiftDescriptors SiftDescriptorExtractor::compute(const cv::Mat& grey,
+                                                 const std::vector<cv::Point2f>& points,
+                                                 const std::vector<float>& angles_deg) {
+  if (angles_deg.size() != points.size()) {
+    throw std::invalid_argument("SiftDescriptorExtractor: one angle per point expected");
+  }
+  prepare(grey);
+  SiftDescriptors result;
+  result.descriptors.create(static_cast<int>(points.size()), kDescriptorLength, CV_32F);
+  result.angles_deg = angles_deg;
+  for (std::size_t k = 0; k < points.size(); ++k) {
+    const int x = static_cast<int>(std::lround(points[k].x));
+    const int y = static_cast<int>(std::lround(points[k].y));
+    describe(x, y, angles_deg[k], result.descriptors.ptr<float>(static_cast<int>(k)));
+  }
+  return result;
+}
+
+double descriptor_angle(const cv::Mat& a, const cv::Mat& b) {
+  if (a.total() != b.total() || a.type() != CV_32F || b.type() != CV_32F) {
+    throw std::invalid_argument("descriptor_angle: two CV_32F vectors of one length expected");
+  }
+  const double norms = cv::norm(a) * cv::norm(b);
+  if (!(norms > 0.0)) return std::numbers::pi / 2.0;
+  const double cosine = a.reshape(1, 1).dot(b.reshape(1, 1)) / norms;
+  return std::acos(std::clamp(cosine, -1.0, 1.0));
+}
+
+namespace {
+
+cv::Mat unit_rows(const cv::Mat& descriptors) {
+  if (descriptors.type() != CV_32F || descriptors.dims != 2) {
+    throw std::invalid_argument("descriptor matching: descriptors must be CV_32F rows");
+  }
+  cv::Mat unit(descriptors.size(), CV_32F);
+  for (int r = 0; r < descriptors.rows; ++r) {
+    const double norm = cv::norm(descriptors.row(r));
+    descriptors.row(r).convertTo(unit.row(r), CV_32F, norm > 0.0 ? 1.0 / norm : 0.0);
+  }
+  return unit;
+}
+
+float angle_of(float cosine) { return std::acos(std::clamp(cosine, -1.0f, 1.0f)); }
+
+bool passes(const DescriptorMatch& match, const RatioTestOptions& options) {
+  return static_cast<double>(match.angle) <= options.max_angle &&
+         static_cast<double>(match.angle) <
+             options.max_ratio * static_cast<double>(match.second_angle);
+}
+
+}  // namespace
+
+std::vector<DescriptorMatch> match_ratio_test(const cv::Mat& query, const cv::Mat& train,
+                                              const RatioTestOptions& options) {
+  std::vector<DescriptorMatch> matches;
+  if (query.rows == 0 || train.rows == 0) return matches;
+  if (query.cols != train.cols) {
+    throw std::invalid_argument("match_ratio_test: descriptors of different lengths");
+  }
+  const cv::Mat query_unit = unit_rows(query);
+  const cv::Mat train_unit = unit_rows(train);
+  cv::Mat cosines;  // query x train
+  cv::gemm(query_unit, train_unit, 1.0, cv::noArray(), 0.0, cosines, cv::GEMM_2_T);
+
+  std::vector<int> best_query_of_train;
+  if (options.mutual) {
+    best_query_of_train.assign(train.rows, -1);
+    std::vector<float> best(train.rows, -2.0f);
+    for (int q = 0; q < cosines.rows; ++q) {
+      const float* row = cosines.ptr<float>(q);
+      for (int t = 0; t < cosines.cols; ++t) {
+        if (row[t] > best[t]) {
+          best[t] = row[t];
+          best_query_of_train[t] = q;
+        }
+      }
+    }
+  }
+  for (int q = 0; q < cosines.rows; ++q) {
+    const float* row = cosines.ptr<float>(q);
+    float first = -2.0f;
+    float second = -2.0f;
+    int first_index = -1;
+    for (int t = 0; t < cosines.cols; ++t) {
+      if (row[t] > first) {
+        second = first;
+        first = row[t];
+        first_index = t;
+      } else if (row[t] > second) {
+        second = row[t];
+      }
+    }
+    DescriptorMatch match;
+    match.query = q;
+    match.train = first_index;
+    match.angle = angle_of(first);
+    match.second_angle = second < -1.5f ? std::numbers::pi_v<float> : angle_of(second);
+    if (!passes(match, options)) continue;
+    if (options.mutual && best_query_of_train[first_index] != q) continue;
+    matches.push_back(match);
+  }
+  return matches;
+}
+
+std::vector<DescriptorMatch> match_ratio_test_in_windows(
+    const cv::Mat& query, const std::vector<cv::Point2f>& query_predicted_points,
+    const cv::Mat& train, const std::vector<cv::Point2f>& train_points, double window_radius,
+    const RatioTestOptions& options) {
+  if (static_cast<int>(query_predicted_points.size()) != query.rows ||
+      static_cast<int>(train_points.size()) != train.rows) {
+    throw std::invalid_argument("match_ratio_test_in_windows: one point per descriptor expected");
+  }
+  if (query.rows > 0 && train.rows > 0 && query.cols != train.cols) {
+    throw std::invalid_argument("match_ratio_test_in_windows: descriptors of different lengths");
+  }
+  std::vector<DescriptorMatch> matches;
+  if (query.rows == 0 || train.rows == 0) return matches;
+  const cv::Mat query_unit = unit_rows(query);
+  const cv::Mat train_unit = unit_rows(train);
+  const auto radius2 = static_cast<float>(window_radius * window_radius);
+  const int length = query.cols;
+  // For the mutual check: each train's best query among the queries whose window
+  // holds it.
+  std::vector<int> best_query_of_train(train.rows, -1);
+  std::vector<float> best_cosine_of_train(train.rows, -2.0f);
+  std::vector<DescriptorMatch> candidates;
+  for (int q = 0; q < query.rows; ++q) {
+    const float* qd = query_unit.ptr<float>(q);
+    float first = -2.0f;
+    float second = -2.0f;
+    int first_index = -1;
+    for (int t = 0; t < train.rows; ++t) {
+      const cv::Point2f offset = train_points[t] - query_predicted_points[q];
+      if (offset.dot(offset) > radius2) continue;
+      const float* td = train_unit.ptr<float>(t);
+      float cosine = 0.0f;
+      for (int k = 0; k < length; ++k) cosine += qd[k] * td[k];
+      if (cosine > best_cosine_of_train[t]) {
+        best_cosine_of_train[t] = cosine;
+        best_query_of_train[t] = q;
+      }
+      if (cosine > first) {
+        second = first;
+        first = cosine;
+        first_index = t;
+      } else if (cosine > second) {
+        second = cosine;
+      }
+    }
+    if (first_index < 0) continue;
+    DescriptorMatch match;
+    match.query = q;
+    match.train = first_index;
+    match.angle = angle_of(first);
+    match.second_angle = second < -1.5f ? std::numbers::pi_v<float> : angle_of(second);
+    if (passes(match, options)) candidates.push_back(match);
+  }
+  for (const DescriptorMatch& match : candidates) {
+    if (options.mutual && best_query_of_train[match.train] != match.query) continue;
+    matches.push_back(match);
+  }
+  return matches;
+}
+
+}  // namespace ekfslam::vision
