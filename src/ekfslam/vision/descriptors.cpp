@@ -1,5 +1,6 @@
 #include "ekfslam/vision/descriptors.hpp"
 
+#include <Eigen/Core>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -319,8 +320,14 @@ std::vector<DescriptorMatch> match_ratio_test(const cv::Mat& query, const cv::Ma
   }
   const cv::Mat query_unit = unit_rows(query);
   const cv::Mat train_unit = unit_rows(train);
-  cv::Mat cosines;  // query x train
-  cv::gemm(query_unit, train_unit, 1.0, cv::noArray(), 0.0, cosines, cv::GEMM_2_T);
+  // All cosines in one product (Eigen's blocked GEMM: ~3x faster than cv::gemm, which
+  // has no BLAS behind it in Debian's build).
+  using RowMajor = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  const Eigen::Map<const RowMajor> Q(query_unit.ptr<float>(), query_unit.rows, query_unit.cols);
+  const Eigen::Map<const RowMajor> T(train_unit.ptr<float>(), train_unit.rows, train_unit.cols);
+  cv::Mat cosines(query.rows, train.rows, CV_32F);  // query x train
+  Eigen::Map<RowMajor> C(cosines.ptr<float>(), cosines.rows, cosines.cols);
+  C.noalias() = Q * T.transpose();
 
   std::vector<int> best_query_of_train;
   if (options.mutual) {

@@ -155,12 +155,15 @@ KltScenario run_trackers(const cv::Mat& first, const cv::Mat& second,
     const double elapsed = cpu_ms() - start;
     std::vector<cv::Point2f> positions;
     std::vector<int> status;
+    std::vector<double> dissimilarities;
     for (const Track& t : tracks) {
       positions.push_back(t.point);
       status.push_back(t.ok() ? 0 : (t.status == TrackStatus::kDissimilar ? 1 : 2));
+      if (std::isfinite(t.dissimilarity)) dissimilarities.push_back(t.dissimilarity);
     }
     scenario.trackers.push_back(figures(mode == 0 ? "affine" : "translation", truth, positions,
                                         status, elapsed, errors[mode]));
+    scenario.trackers.back().median_dissimilarity = median(dissimilarities);
   }
 
   // OpenCV on the same points, window, levels and stopping rule.
@@ -178,6 +181,7 @@ KltScenario run_trackers(const cv::Mat& first, const cv::Mat& second,
   std::vector<int> status;
   for (unsigned char f : found) status.push_back(f ? 0 : 2);
   scenario.trackers.push_back(figures("opencv", truth, next, status, elapsed, errors[2]));
+  scenario.trackers.back().median_dissimilarity = std::numeric_limits<double>::quiet_NaN();
 
   std::vector<std::vector<double>> common(3);
   for (std::size_t k = 0; k < points.size(); ++k) {
@@ -382,9 +386,9 @@ std::string format_klt_accuracy(const KltAccuracyReport& report) {
       const TrackerFigures& f = s.trackers[t];
       out += fmt::format(
           "    {:<11} kept {:>4}  median {:7.4f}  p90 {:8.4f}  >1px {:5.1f} %  dropped {:5.1f} %  "
-          "lost {:>3}  common-median {:7.4f}  cpu {:6.2f} ms\n",
+          "lost {:>3}  dissimilarity {:5.3f}  common-median {:7.4f}  cpu {:6.2f} ms\n",
           f.tracker, f.tracked, f.median_error, f.p90_error, 100.0 * f.gross_share,
-          100.0 * f.share_dropped(), f.lost_other,
+          100.0 * f.share_dropped(), f.lost_other, f.median_dissimilarity,
           t < s.common_median_error.size() ? s.common_median_error[t] : 0.0, f.cpu_ms);
     }
   }
@@ -423,6 +427,7 @@ nlohmann::json klt_accuracy_to_json(const KltAccuracyReport& report) {
           {"gross_share", f.gross_share},
           {"dropped_by_dissimilarity_share", f.share_dropped()},
           {"lost_other", f.lost_other},
+          {"median_dissimilarity", number(f.median_dissimilarity)},
           {"common_median_error_px",
            number(t < s.common_median_error.size() ? s.common_median_error[t]
                                                    : std::numeric_limits<double>::quiet_NaN())},

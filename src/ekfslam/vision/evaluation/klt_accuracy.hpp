@@ -60,6 +60,7 @@ struct TrackerFigures {
   double median_error = 0.0;   // px, over the tracks it kept
   double p90_error = 0.0;
   double gross_share = 0.0;    // kept tracks more than 1 px off
+  double median_dissimilarity = 0.0;  // ours: over the tracks that got one (NaN for OpenCV)
   double cpu_ms = 0.0;         // tracking only (pyramids included for ours)
 
   double share_dropped() const {
