@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
+#include <array>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -19,9 +21,103 @@ struct MrclamOptions {
   std::string association = "known";
   std::string calibration = "others";
   std::string out = "out/mrclam";
+  bool table = false;
 };
 
+double wrong_fraction(const pipelines::MrclamSlamResult& result) {
+  return result.associated_readings > 0
+             ? static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings)
+             : 0.0;
+}
+
+// --table: every robot with known, nn and jcbb association (each calibrated on the
+// other four), the unknown runs against the known run of the same robot.
+void run_association_table(const MrclamOptions& options) {
+  const MrclamDataset dataset = read_mrclam_dataset(options.dataset);
+  nlohmann::json rows = nlohmann::json::array();
+  fmt::print("MRCLAM {}: unknown association against known, every robot calibrated on the other four\n",
+             std::filesystem::path(options.dataset).filename().string());
+  fmt::print("wrong = readings fused into a mapped landmark whose majority barcode differs from the reading's\n");
+  fmt::print("ratio = unknown / known ATE of the same robot (aligned; raw in brackets)\n\n");
+  fmt::print("{:>5} | {:>14} | {:^46} | {:^46}\n", "", "known", "nn", "jcbb");
+  fmt::print("{:>5} | {:>14} | {:>14} {:>13} {:>7} {:>9} | {:>14} {:>13} {:>7} {:>9}\n", "robot",
+             "ATE al / raw", "ATE al / raw", "ratio", "wrong", "lm (dup)", "ATE al / raw", "ratio", "wrong",
+             "lm (dup)");
+  std::array<double, 3> mean_aligned{}, mean_ratio{};
+  std::array<double, 3> max_wrong{}, max_ratio{};
+  const std::array<pipelines::MrclamAssociation, 3> methods = {
+      pipelines::MrclamAssociation::kKnown, pipelines::MrclamAssociation::kNearestNeighbour,
+      pipelines::MrclamAssociation::kJcbb};
+  for (int robot = 1; robot <= kMrclamRobotCount; ++robot) {
+    pipelines::MrclamSlamOptions slam;
+    slam.noise = pipelines::calibrate_mrclam_noise(dataset, pipelines::mrclam_other_robots(robot));
+    std::array<pipelines::MrclamRunMetrics, 3> metrics;
+    std::string line = fmt::format("{:>5} |", robot);
+    nlohmann::json row = {{"robot", robot}};
+    for (std::size_t m = 0; m < methods.size(); ++m) {
+      fmt::print(stderr, "\nmrclam --table: robot {}, {}      ", robot, pipelines::to_string(methods[m]));
+      slam.association = methods[m];
+      const pipelines::MrclamSlamResult result = pipelines::run_mrclam_slam(dataset, robot, slam);
+      metrics[m] = pipelines::mrclam_metrics(result);
+      const auto& f = metrics[m];
+      nlohmann::json entry = {{"ate_rmse_m", f.ate_rmse},
+                              {"ate_se2_aligned_rmse_m", f.ate_aligned_rmse},
+                              {"landmark_rmse_m", f.landmark_rmse},
+                              {"landmark_aligned_rmse_m", f.landmark_aligned_rmse},
+                              {"landmarks_mapped", result.landmarks.size()},
+                              {"pose_nees_fraction_in_95_band", f.nees_fraction_in_band},
+                              {"readings", result.readings},
+                              {"rejected", result.rejected},
+                              {"filter_seconds", result.filter_seconds}};
+      mean_aligned[m] += f.ate_aligned_rmse / kMrclamRobotCount;
+      if (m == 0) {
+        line += fmt::format(" {:>6.3f} / {:>5.3f} |", f.ate_aligned_rmse, f.ate_rmse);
+      } else {
+        const double ratio = f.ate_aligned_rmse / metrics[0].ate_aligned_rmse;
+        const double raw_ratio = f.ate_rmse / metrics[0].ate_rmse;
+        const double wrong = wrong_fraction(result);
+        mean_ratio[m] += ratio / kMrclamRobotCount;
+        max_ratio[m] = std::max(max_ratio[m], ratio);
+        max_wrong[m] = std::max(max_wrong[m], wrong);
+        entry["associated_readings"] = result.associated_readings;
+        entry["wrong_associations"] = result.wrong_associations;
+        entry["wrong_association_fraction"] = wrong;
+        entry["duplicate_landmarks"] = result.duplicate_landmarks;
+        entry["landmarks_removed"] = result.removed;
+        entry["ate_ratio_to_known_aligned"] = ratio;
+        entry["ate_ratio_to_known_raw"] = raw_ratio;
+        line += fmt::format(" {:>6.3f} / {:>5.3f} {:>5.2f} ({:>4.2f}) {:>6.2f}% {:>4} ({}) |", f.ate_aligned_rmse,
+                            f.ate_rmse, ratio, raw_ratio, 100.0 * wrong, result.landmarks.size(),
+                            result.duplicate_landmarks);
+      }
+      row[pipelines::to_string(methods[m])] = entry;
+    }
+    fmt::print(stderr, "\r");
+    fmt::print("{}\n", line);
+    rows.push_back(row);
+  }
+  fmt::print("{:>5} | {:>6.3f}         | {:>6.3f} mean ratio {:.2f}, max ratio {:.2f}, max wrong {:.2f} % | {:>6.3f} "
+             "mean ratio {:.2f}, max ratio {:.2f}, max wrong {:.2f} %\n",
+             "mean", mean_aligned[0], mean_aligned[1], mean_ratio[1], max_ratio[1], 100.0 * max_wrong[1],
+             mean_aligned[2], mean_ratio[2], max_ratio[2], 100.0 * max_wrong[2]);
+  const std::filesystem::path out(options.out);
+  std::filesystem::create_directories(out);
+  nlohmann::json summary = {{"command", "mrclam --table"},
+                            {"dataset", options.dataset},
+                            {"wrong_association_definition",
+                             "a reading fused into a mapped landmark whose label (the majority barcode of all "
+                             "readings the landmark received, tentative and fused) differs from the reading's "
+                             "barcode; fraction = wrong / readings fused into mapped landmarks"},
+                            {"robots", rows}};
+  std::ofstream(out / "association_table.json") << summary.dump(2) << "\n";
+  fmt::print("wrote {}\n", (out / "association_table.json").string());
+}
+
 void run_mrclam(const MrclamOptions& options) {
+  if (options.table) {
+    run_association_table(options);
+    return;
+  }
   const MrclamDataset dataset = read_mrclam_dataset(options.dataset);
   pipelines::MrclamSlamOptions slam;
   slam.association = pipelines::parse_mrclam_association(options.association);
@@ -116,10 +212,11 @@ void run_mrclam(const MrclamOptions& options) {
   if (slam.association != pipelines::MrclamAssociation::kKnown) {
     summary["associated_readings"] = result.associated_readings;
     summary["wrong_associations"] = result.wrong_associations;
-    summary["wrong_association_fraction"] =
-        result.associated_readings > 0
-            ? static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings)
-            : 0.0;
+    summary["wrong_association_fraction"] = wrong_fraction(result);
+    summary["wrong_association_definition"] =
+        "a reading fused into a mapped landmark whose label (the majority barcode of all readings the landmark "
+        "received, tentative and fused) differs from the reading's barcode; fraction = wrong / associated_readings";
+    summary["duplicate_landmarks"] = result.duplicate_landmarks;
   }
   summary["filter_seconds"] = result.filter_seconds;
   summary["events"] = result.events;
@@ -164,6 +261,9 @@ void register_mrclam_command(CLI::App& app) {
                   "Noise model fitted on: others (the other robots, default), all, or default (built-in)")
       ->capture_default_str()->check(CLI::IsMember({"others", "all", "default"}));
   cmd->add_option("--out", options->out, "Output folder")->capture_default_str();
+  cmd->add_flag("--table", options->table,
+                "Run every robot with known, nn and jcbb association and print the per-robot table "
+                "(wrong associations, ATE against known); writes OUT/association_table.json");
   cmd->callback([options] { run_mrclam(*options); });
 }
 

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <deque>
 #include <cmath>
+#include <iterator>
 #include <optional>
 #include <stdexcept>
 #include <unordered_map>
@@ -190,6 +191,7 @@ class KnownAssociationUpdater {
         continue;
       } else {
         model.landmark_offset = slam.filter().landmark(reading.landmark).offset;
+        note_ambiguity(slam, reading, result);
       }
       const Eigen::VectorXd x = slam.filter().mean();
       LinearizedObservation obs = linearize_reading(slam.config().sensor, model, x, x, reading.range_bearing, R);
@@ -244,6 +246,25 @@ class KnownAssociationUpdater {
   }
 
  private:
+  // How separable the landmarks are, on the known run's own map and pose: the
+  // landmarks other than the reading's own that pass the association's gate (with
+  // the reading's own noise), and whether one of them is nearer than the true one.
+  void note_ambiguity(const RangeBearingSlam& slam, const RangeBearingReading& reading,
+                      MrclamSlamResult& result) const {
+    if (slam.filter().has_landmark(kCameraCalibrationId)) return;
+    const double own = slam.filter().mahalanobis_squared(slam.linearize(reading.landmark, reading.range_bearing));
+    bool compatible = false, nearer = false;
+    for (const LandmarkSlot& slot : slam.filter().landmarks()) {
+      if (slot.id == reading.landmark) continue;
+      const double d2 = slam.filter().mahalanobis_squared(slam.linearize(slot.id, reading.range_bearing));
+      compatible = compatible || d2 <= gate_;
+      nearer = nearer || d2 < own;
+    }
+    ++result.separability_readings;
+    result.separability_other_compatible += compatible ? 1 : 0;
+    result.separability_other_nearer += nearer ? 1 : 0;
+  }
+
   // A new landmark from the inverse model, through the current calibration estimate;
   // its cross-covariances with pose and calibration follow from the Jacobians.
   static void initialize(RangeBearingSlam& slam, const RangeBearingReading& reading, Eigen::Index calibration,
@@ -294,6 +315,33 @@ class KnownAssociationUpdater {
   double robust_;
 };
 
+// Unknown association: the times of the readings each filter landmark received
+// (fused, or gathered while tentative) in the last correlation window, for the
+// correlated-error variance scale of RangeBearingSlamConfig::paired_noise. The known
+// path keeps the same count per barcode (KnownAssociationUpdater::observe).
+class RecentReadings {
+ public:
+  explicit RecentReadings(double window) : window_(window) {}
+  /// Forgets readings older than the window; call once per scan, before the scan.
+  void advance(double now) {
+    for (auto it = times_.begin(); it != times_.end();) {
+      std::deque<double>& recent = it->second;
+      while (!recent.empty() && now - recent.front() > window_) recent.pop_front();
+      it = recent.empty() ? times_.erase(it) : std::next(it);
+    }
+  }
+  void add(LandmarkId id, double time) { times_[id].push_back(time); }
+  /// Readings of `id` in the window, a new one included.
+  double count_with_new(LandmarkId id) const {
+    const auto it = times_.find(id);
+    return 1.0 + (it == times_.end() ? 0.0 : static_cast<double>(it->second.size()));
+  }
+
+ private:
+  double window_;
+  std::unordered_map<LandmarkId, std::deque<double>> times_;
+};
+
 MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOptions& options, bool known_map) {
   const MrclamNoiseModel& noise = options.noise;
   const MrclamEventStream stream = shifted_stream(dataset, robot, noise.odometry_latency);
@@ -312,6 +360,24 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   config.field_of_view = deg_to_rad(70.0);
   config.covariance_form = options.covariance_form;
   config.batch_update = options.batch_update;
+  // Unknown association: the correlated-error weighting of the known path, per pairing
+  // (a reading fused into a landmark counts that landmark's recent readings). Only the
+  // update is weighted: one reading's spread, what the association tests, is unchanged.
+  // No image holds two readings of one barcode (checked on the data).
+  config.one_reading_per_landmark = true;
+  RecentReadings recent_readings(options.correlation_window);
+  const bool correlated_unknown = !known_map && options.association != MrclamAssociation::kKnown &&
+                                  options.correlation_window > 0.0;
+  if (correlated_unknown) {
+    const double rho_r = noise.range_error_correlation, rho_b = noise.bearing_error_correlation;
+    config.update_noise = [&recent_readings, rho_r, rho_b](LandmarkId id, const Eigen::Vector2d&,
+                                                            const Eigen::Matrix2d& R) {
+      const double n = recent_readings.count_with_new(id);
+      const Eigen::Vector2d root =
+          Eigen::Vector2d((1.0 - rho_r) + rho_r * n, (1.0 - rho_b) + rho_b * n).cwiseSqrt();
+      return Eigen::Matrix2d(root.asDiagonal() * R * root.asDiagonal());
+    };
+  }
   RangeBearingSlam slam(config, start.pose, Eigen::Vector3d(1e-3, 1e-3, 1e-3).cwiseAbs2().asDiagonal());
   KnownAssociationUpdater updater(options, known_map ? &dataset : nullptr);
   const bool known_association = known_map || options.association == MrclamAssociation::kKnown;
@@ -363,13 +429,17 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
       if (known_association) {
         updater.observe(slam, event.time, known, result, pre_update_pose);
       } else {
+        if (correlated_unknown) recent_readings.advance(event.time);
         const ScanStatistics stats =
             slam.observe_unknown(unknown, options.association == MrclamAssociation::kJcbb
                                               ? AssociationMethod::kJcbb
-                                              : AssociationMethod::kNearestNeighbour);
+                                              : AssociationMethod::kNearestNeighbourOneToOne);
         for (std::size_t k = 0; k < unknown.size(); ++k) {
           const LandmarkId tentative = k < stats.tentative_ids.size() ? stats.tentative_ids[k] : -1;
           const LandmarkId mapped = k < stats.assigned.size() ? stats.assigned[k] : -1;
+          if (correlated_unknown && (mapped >= 0 || tentative >= 0)) {
+            recent_readings.add(mapped >= 0 ? mapped : tentative, event.time);
+          }
           if (tentative >= 0) ++subjects_of[tentative][unknown_subjects[k]];
           if (mapped >= 0) {
             ++subjects_of[mapped][unknown_subjects[k]];
@@ -428,8 +498,12 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   if (slam.filter().has_landmark(kCameraCalibrationId)) {
     result.camera_calibration = slam.filter().landmark_mean(kCameraCalibrationId);
   }
+  std::map<int, int> mapped_per_subject;
   for (const auto& slot : slam.filter().landmarks()) {
     if (slot.id == kCameraCalibrationId) continue;
+    if (!known_association && majority.contains(slot.id) && ++mapped_per_subject[majority[slot.id]] > 1) {
+      ++result.duplicate_landmarks;
+    }
     MrclamLandmarkEstimate estimate;
     estimate.id = slot.id;
     estimate.subject = known_association        ? static_cast<int>(slot.id)

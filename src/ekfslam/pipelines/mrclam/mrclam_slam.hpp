@@ -93,9 +93,22 @@ struct MrclamSlamResult {
   std::vector<Eigen::Vector3d> estimates_at_truth;
   std::vector<double> nees;               ///< pose NEES at those times (3 dof)
   std::vector<MrclamLandmarkEstimate> landmarks;  ///< empty for localisation
-  // Association against the barcodes (unknown association only).
+  // Association against the barcodes (unknown association only). Each filter landmark
+  // is labelled with the majority barcode of all readings it received (tentative and
+  // fused); a reading fused into a mapped landmark is a wrong association when its
+  // barcode differs from that label. wrong_associations / associated_readings is the
+  // wrong-association fraction.
   long associated_readings = 0;
   long wrong_associations = 0;
+  /// Landmarks in the final map whose label another landmark of the map already has.
+  long duplicate_landmarks = 0;
+  // Known association: how separable the landmarks are on this run's own map and pose,
+  // over the readings of mapped landmarks: readings for which another landmark passes
+  // the gate, and for which another landmark is nearer (Mahalanobis) than the true one
+  // (what nearest neighbour would get wrong even with this map and pose).
+  long separability_readings = 0;
+  long separability_other_compatible = 0;
+  long separability_other_nearer = 0;
   long readings = 0, updates = 0, rejected = 0, downweighted = 0, initialized = 0, removed = 0;
   long first_estimate_resets = 0;  ///< FEJ re-anchorings
   /// The camera calibration estimated online (range scale error, bearing bias [rad]).

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <ctime>
+#include <unordered_set>
 
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/core/chi_square.hpp"
@@ -267,7 +268,16 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   std::unordered_map<LandmarkId, int> detected;
   if (config_.batch_update) {
     if (chosen.pairings > 0) {
-      filter_.update(association::stack_pairings(table, chosen), config_.covariance_form);
+      std::vector<LinearizedObservation> paired;
+      for (std::size_t i = 0; i < n; ++i) {
+        if (chosen.candidate_of_reading[i] < 0) continue;
+        paired.push_back(chosen.chosen(table, i).observation);
+        if (config_.update_noise) {
+          paired.back().R =
+              config_.update_noise(chosen.landmark_of_reading[i], readings[i], paired.back().R);
+        }
+      }
+      filter_.update(stack_observations(paired), config_.covariance_form);
       wrap_heading();
     }
     for (std::size_t i = 0; i < n; ++i) {
@@ -282,7 +292,9 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
       const LandmarkId id = chosen.landmark_of_reading[i];
       if (id == association::kNoLandmark) continue;
       // Re-linearised at the mean the previous readings of the scan left.
-      const PreparedUpdate prepared = filter_.prepare_update(linearize(id, readings[i]));
+      LinearizedObservation obs = linearize(id, readings[i]);
+      if (config_.update_noise) obs.R = config_.update_noise(id, readings[i], obs.R);
+      const PreparedUpdate prepared = filter_.prepare_update(std::move(obs));
       if (!(prepared.mahalanobis_squared <= gate)) {
         ++stats.rejected;  // paired at the prior, incompatible after the scan's other readings
         continue;
@@ -343,7 +355,16 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   }
 
   // 5. Readings with no compatible mapped landmark: the tentative stage. Readings
-  //    compatible with one but left unpaired are ambiguous and dropped.
+  //    compatible with one but left unpaired are ambiguous and dropped (unless, with
+  //    one_reading_per_landmark, every one they are compatible with is taken).
+  std::unordered_set<LandmarkId> taken;
+  for (const LandmarkId id : chosen.landmark_of_reading) {
+    if (id != association::kNoLandmark) taken.insert(id);
+  }
+  const auto all_candidates_taken = [&](std::size_t i) {
+    return std::all_of(table.candidates[i].begin(), table.candidates[i].end(),
+                       [&](const association::Candidate& c) { return taken.contains(c.landmark); });
+  };
   std::vector<std::size_t> fresh;
   for (std::size_t i = 0; i < n; ++i) {
     if (chosen.candidate_of_reading[i] >= 0) continue;
@@ -351,7 +372,7 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
       ++stats.rejected;
       continue;
     }
-    if (table.has_candidate(i)) {
+    if (table.has_candidate(i) && !(config_.one_reading_per_landmark && all_candidates_taken(i))) {
       ++stats.ambiguous;
       ++stats.rejected;
       continue;

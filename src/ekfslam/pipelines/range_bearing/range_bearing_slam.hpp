@@ -32,6 +32,14 @@ struct RangeBearingSlamConfig {
   double sigma_range = 0.1;       ///< m
   double sigma_bearing = 0.0175;  ///< rad
   std::function<Eigen::Matrix2d(const Eigen::Vector2d& range_bearing)> measurement_noise;
+  /// observe_unknown: when set, the noise with which a reading paired with mapped
+  /// landmark `id` is fused, as a function of its default noise above (e.g. a variance
+  /// scale for errors correlated across the recent readings of the landmark, which
+  /// weights the information, not the spread of one reading). The compatibility tests
+  /// keep the default noise.
+  std::function<Eigen::Matrix2d(LandmarkId id, const Eigen::Vector2d& range_bearing,
+                                const Eigen::Matrix2d& noise)>
+      update_noise;
   /// Readings of known landmarks beyond this chi-square gate (2 dof) are rejected as
   /// outliers. 1 - 1e-4 keeps all but one in ten thousand valid readings.
   double gate_probability = 0.9999;
@@ -65,6 +73,12 @@ struct RangeBearingSlamConfig {
   /// Mapped landmarks up to this far (m) outside the footprint are still candidates,
   /// for the pose and map errors.
   double candidate_margin = 3.0;
+  /// The sensor reads each landmark at most once per scan (e.g. one sighting per
+  /// barcode per camera image): a reading left unpaired because every landmark it is
+  /// compatible with went to another reading of the scan cannot be of those, so it goes
+  /// to the tentative stage (a new landmark next to a mapped one) instead of being
+  /// dropped as ambiguous.
+  bool one_reading_per_landmark = false;
   /// Pre-filter: a (reading, landmark) pair is scored only if the reading, placed in
   /// the map from the current pose, lies within this distance (m) of the landmark's
   /// mean. Infinite = off; the footprint pre-selection above is usually enough.
