@@ -378,6 +378,47 @@ MatrixXd CompressedEkfSlam::covariance_columns(Index c, Index cols) const {
   return covariance_block(0, c, size_, cols);
 }
 
+MatrixXd CompressedEkfSlam::covariance_of(const std::vector<Index>& indices) const {
+  const auto k = static_cast<Index>(indices.size());
+  std::vector<Index> at_a, row_a, at_b, state_b;  // positions in `indices`, rows / states
+  for (Index i = 0; i < k; ++i) {
+    const Index s = indices[static_cast<std::size_t>(i)];
+    if (s < 0 || s >= size_) {
+      throw std::out_of_range(fmt::format(
+          "CompressedEkfSlam::covariance_of: index {} outside the {}-dim state", s, size_));
+    }
+    const Index q = row_of_state_[static_cast<std::size_t>(s)];
+    if (q >= 0) {
+      at_a.push_back(i);
+      row_a.push_back(q);
+    } else {
+      at_b.push_back(i);
+      state_b.push_back(s);
+    }
+  }
+  MatrixXd gathered(k, k);
+  gathered(at_a, at_a) = P_AA_(row_a, row_a);
+  if (!at_b.empty()) {
+    const MatrixXd X = Ct()(state_b, Eigen::all);  // C^T rows of the B entries
+    const auto kb = static_cast<Index>(at_b.size());
+    MatrixXd BB(kb, kb);
+    for (Index j = 0; j < kb; ++j) {
+      for (Index i = 0; i < kb; ++i) {
+        BB(i, j) = stored(state_b[static_cast<std::size_t>(i)], state_b[static_cast<std::size_t>(j)]);
+      }
+    }
+    const MatrixXd X_psi = X * psi_;
+    BB.noalias() -= X_psi * X.transpose();
+    gathered(at_b, at_b) = 0.5 * (BB + BB.transpose());
+    if (!at_a.empty()) {
+      const MatrixXd AB = phi_(row_a, Eigen::all) * X.transpose();
+      gathered(at_a, at_b) = AB;
+      gathered(at_b, at_a) = AB.transpose();
+    }
+  }
+  return gathered;
+}
+
 MatrixXd CompressedEkfSlam::covariance() const {
   const Index n = size_;
   MatrixXd P = cov_storage_.topLeftCorner(n, n).selfadjointView<Eigen::Lower>();

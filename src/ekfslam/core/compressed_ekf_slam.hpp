@@ -137,6 +137,11 @@ class CompressedEkfSlam {
                                    Eigen::Index cols) const;
   /// Full columns [c, c+cols) (n x cols) from the invariants: O(n nz cols), no flush.
   Eigen::MatrixXd covariance_columns(Eigen::Index c, Eigen::Index cols) const;
+  /// The covariance of any state entries, in the given order (k x k, symmetric), from
+  /// the invariants in one go: O(k_B nz^2 + k_B^2 nz + k_A k_B nz) for k_A entries in A
+  /// and k_B in B, no flush. E.g. the joint marginal of the pose and the landmarks an
+  /// association considers.
+  Eigen::MatrixXd covariance_of(const std::vector<Eigen::Index>& indices) const;
 
   void predict(const Eigen::VectorXd& new_platform_mean, const Eigen::MatrixXd& F,
                const Eigen::MatrixXd& Q);

@@ -21,18 +21,43 @@ double thread_seconds() {
   return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
 }
 
+// The covariance of the state entries `indices` (symmetric, |indices|^2).
+Eigen::MatrixXd gather_covariance(const EkfSlam& filter, const std::vector<Eigen::Index>& indices) {
+  const auto k = static_cast<Eigen::Index>(indices.size());
+  Eigen::MatrixXd gathered(k, k);
+  for (Eigen::Index j = 0; j < k; ++j) {
+    // One full column (O(n)), then the rows wanted; entries (i, j) and (j, i) are the
+    // same stored number, so the result is exactly symmetric.
+    const Eigen::MatrixXd column = filter.covariance_columns(indices[static_cast<std::size_t>(j)], 1);
+    for (Eigen::Index i = 0; i < k; ++i) gathered(i, j) = column(indices[static_cast<std::size_t>(i)], 0);
+  }
+  return gathered;
+}
+
+Eigen::MatrixXd gather_covariance(const CompressedEkfSlam& filter,
+                                  const std::vector<Eigen::Index>& indices) {
+  return filter.covariance_of(indices);
+}
+
 }  // namespace
 
-RangeBearingSlam::RangeBearingSlam(const RangeBearingSlamConfig& config,
-                                   const Eigen::Vector3d& initial_pose,
-                                   const Eigen::Matrix3d& initial_covariance)
+template <class Filter>
+BasicRangeBearingSlam<Filter>::BasicRangeBearingSlam(const RangeBearingSlamConfig& config,
+                                                     const Eigen::Vector3d& initial_pose,
+                                                     const Eigen::Matrix3d& initial_covariance)
     : config_(config), filter_(3) {
   filter_.set_platform(initial_pose, initial_covariance);
 }
 
-void RangeBearingSlam::wrap_heading() { filter_.set_mean_entry(2, wrap_angle(filter_.mean()(2))); }
+// The platform mean, not mean(): the compressed filter's mean() first applies the
+// pending correction of the whole map, O(n).
+template <class Filter>
+void BasicRangeBearingSlam<Filter>::wrap_heading() {
+  filter_.set_mean_entry(2, wrap_angle(filter_.platform_mean()(2)));
+}
 
-void RangeBearingSlam::predict_unicycle(const Eigen::Vector2d& odometry, double dt) {
+template <class Filter>
+void BasicRangeBearingSlam<Filter>::predict_unicycle(const Eigen::Vector2d& odometry, double dt) {
   Eigen::Matrix3d J_pose;
   Eigen::Matrix<double, 3, 2> J_control;
   const Eigen::Vector3d next =
@@ -42,34 +67,45 @@ void RangeBearingSlam::predict_unicycle(const Eigen::Vector2d& odometry, double 
   filter_.predict(next, J_pose, Q);
 }
 
-void RangeBearingSlam::predict(const Eigen::Vector3d& new_pose, const Eigen::Matrix3d& F,
+template <class Filter>
+void BasicRangeBearingSlam<Filter>::predict(const Eigen::Vector3d& new_pose, const Eigen::Matrix3d& F,
                                const Eigen::Matrix3d& Q) {
   filter_.predict(new_pose, F, Q);
   wrap_heading();
 }
 
-Eigen::Matrix2d RangeBearingSlam::noise_for(const Eigen::Vector2d& range_bearing) const {
+template <class Filter>
+Eigen::Matrix2d BasicRangeBearingSlam<Filter>::noise_for(const Eigen::Vector2d& range_bearing) const {
   if (config_.measurement_noise) return config_.measurement_noise(range_bearing);
   return Eigen::Vector2d(config_.sigma_range * config_.sigma_range,
                          config_.sigma_bearing * config_.sigma_bearing)
       .asDiagonal();
 }
 
-LinearizedObservation RangeBearingSlam::linearize(LandmarkId id,
-                                                  const Eigen::Vector2d& range_bearing) const {
-  const auto& slot = filter_.landmark(id);
+template <class Filter>
+LinearizedObservation BasicRangeBearingSlam<Filter>::linearize_at(
+    LandmarkId /*id*/, const Eigen::Vector2d& landmark_mean, Eigen::Index column,
+    const Eigen::Vector2d& range_bearing) const {
   Eigen::Matrix<double, 2, 3> J_pose;
   Eigen::Matrix2d J_landmark;
-  const Eigen::Vector2d predicted = config_.sensor.observe(
-      filter_.platform_mean(), filter_.mean().segment<2>(slot.offset), &J_pose, &J_landmark);
+  const Eigen::Vector2d predicted =
+      config_.sensor.observe(filter_.platform_mean(), landmark_mean, &J_pose, &J_landmark);
   LinearizedObservation obs;
   obs.innovation = models::RangeBearingSensor::residual(range_bearing, predicted);
-  obs.H = {{0, 0, J_pose}, {0, slot.offset, J_landmark}};
+  obs.H = {{0, 0, J_pose}, {0, column, J_landmark}};
   obs.R = noise_for(range_bearing);
   return obs;
 }
 
-void RangeBearingSlam::initialize_landmark(LandmarkId id, const Eigen::Vector2d& range_bearing) {
+template <class Filter>
+LinearizedObservation BasicRangeBearingSlam<Filter>::linearize(
+    LandmarkId id, const Eigen::Vector2d& range_bearing) const {
+  // landmark_mean, not mean(): see wrap_heading.
+  return linearize_at(id, filter_.landmark_mean(id), filter_.landmark(id).offset, range_bearing);
+}
+
+template <class Filter>
+void BasicRangeBearingSlam<Filter>::initialize_landmark(LandmarkId id, const Eigen::Vector2d& range_bearing) {
   Eigen::Matrix<double, 2, 3> G_pose;
   Eigen::Matrix2d G_z;
   const Eigen::Vector2d position =
@@ -77,7 +113,8 @@ void RangeBearingSlam::initialize_landmark(LandmarkId id, const Eigen::Vector2d&
   filter_.add_landmark(id, position, G_pose, G_z, noise_for(range_bearing));
 }
 
-bool RangeBearingSlam::consider_new_landmark(LandmarkId id, const Eigen::Vector2d& range_bearing,
+template <class Filter>
+bool BasicRangeBearingSlam<Filter>::consider_new_landmark(LandmarkId id, const Eigen::Vector2d& range_bearing,
                                              double gate) {
   if (config_.confirmations_to_initialize <= 1) {
     initialize_landmark(id, range_bearing);
@@ -110,7 +147,8 @@ bool RangeBearingSlam::consider_new_landmark(LandmarkId id, const Eigen::Vector2
   return true;
 }
 
-bool RangeBearingSlam::note_rejection(LandmarkId id, const Eigen::Vector2d& range_bearing,
+template <class Filter>
+bool BasicRangeBearingSlam<Filter>::note_rejection(LandmarkId id, const Eigen::Vector2d& range_bearing,
                                       double gate) {
   if (config_.max_consecutive_rejections <= 0) return false;
   if (++consecutive_rejections_[id] < config_.max_consecutive_rejections) return false;
@@ -120,7 +158,8 @@ bool RangeBearingSlam::note_rejection(LandmarkId id, const Eigen::Vector2d& rang
   return true;
 }
 
-ScanStatistics RangeBearingSlam::observe_known(const std::vector<RangeBearingReading>& readings) {
+template <class Filter>
+ScanStatistics BasicRangeBearingSlam<Filter>::observe_known(const std::vector<RangeBearingReading>& readings) {
   ScanStatistics stats;
   const double gate = association::chi_square_gate(config_.gate_probability, 2);
   std::vector<LinearizedObservation> batch;
@@ -170,7 +209,8 @@ ScanStatistics RangeBearingSlam::observe_known(const std::vector<RangeBearingRea
 // ---------------------------------------------------------------------------
 // Unknown correspondences.
 
-void RangeBearingSlam::place_reading(const Eigen::Vector2d& range_bearing,
+template <class Filter>
+void BasicRangeBearingSlam<Filter>::place_reading(const Eigen::Vector2d& range_bearing,
                                      Eigen::Vector2d& position, Eigen::Matrix2d& covariance) const {
   Eigen::Matrix<double, 2, 3> G_pose;
   Eigen::Matrix2d G_z;
@@ -179,12 +219,14 @@ void RangeBearingSlam::place_reading(const Eigen::Vector2d& range_bearing,
                G_z * noise_for(range_bearing) * G_z.transpose();
 }
 
-LandmarkId RangeBearingSlam::allocate_id() {
+template <class Filter>
+LandmarkId BasicRangeBearingSlam<Filter>::allocate_id() {
   while (filter_.has_landmark(next_id_)) ++next_id_;
   return next_id_++;
 }
 
-ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector2d>& readings,
+template <class Filter>
+ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(const std::vector<Eigen::Vector2d>& readings,
                                                  AssociationMethod method) {
   ++scan_;
   const double start = thread_seconds();
@@ -202,9 +244,10 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   const bool full_circle = config_.field_of_view >= 2.0 * std::numbers::pi;
   const bool footprint_known = std::isfinite(config_.max_range) || !full_circle;
   std::vector<LandmarkId> candidates;
-  std::vector<LandmarkId> expected;  // predicted in view
+  std::vector<Eigen::Vector2d> candidate_range_bearing;
+  const auto mean = filter_.mean();  // one O(n) catch-up of the compressed filter per scan
   for (const LandmarkSlot& slot : filter_.landmarks()) {
-    const Eigen::Vector2d relative = filter_.mean().segment<2>(slot.offset) - sensor.head<2>();
+    const Eigen::Vector2d relative = mean.template segment<2>(slot.offset) - sensor.head<2>();
     const double distance = relative.norm();
     if (distance > config_.max_range + config_.candidate_margin) continue;
     if (distance <= 10.0 * models::RangeBearingSensor::kMinimumRange) continue;
@@ -216,14 +259,42 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
       if (std::abs(bearing) > half_fov + slack) continue;
     }
     candidates.push_back(slot.id);
-    if (!footprint_known) continue;
-    const Eigen::Vector2d predicted(distance, bearing);
-    const Eigen::Matrix2d S = filter_.innovation_covariance(linearize(slot.id, predicted));
+    candidate_range_bearing.emplace_back(distance, bearing);
+  }
+  // The association reads only the covariance blocks of the pose and the candidates,
+  // so it runs on their joint marginal, copied once into a small filter whose
+  // "platform" is [pose | candidate 1 | candidate 2 | ...]: the same numbers, read
+  // from a (3 + 2k)^2 matrix instead of per-pair block reads of the whole filter (for
+  // the compressed filter those would each cost O(nz)).
+  std::unordered_map<LandmarkId, Eigen::Index> marginal_column;
+  std::vector<Eigen::Index> state_indices = {0, 1, 2};
+  Eigen::VectorXd marginal_mean(3 + 2 * static_cast<Eigen::Index>(candidates.size()));
+  marginal_mean.head<3>() = mean.template head<3>();
+  for (const LandmarkId id : candidates) {
+    const Eigen::Index offset = filter_.landmark(id).offset;
+    const auto column = static_cast<Eigen::Index>(state_indices.size());
+    marginal_column.emplace(id, column);
+    marginal_mean.segment<2>(column) = mean.template segment<2>(offset);
+    state_indices.push_back(offset);
+    state_indices.push_back(offset + 1);
+  }
+  EkfSlam marginal(static_cast<Eigen::Index>(state_indices.size()));
+  marginal.set_platform(marginal_mean, gather_covariance(filter_, state_indices));
+  const auto linearize_marginal = [&](LandmarkId id, const Eigen::Vector2d& range_bearing) {
+    const Eigen::Index column = marginal_column.at(id);
+    return linearize_at(id, marginal_mean.segment<2>(column), column, range_bearing);
+  };
+  std::vector<LandmarkId> expected;  // predicted in view
+  for (std::size_t c = 0; footprint_known && c < candidates.size(); ++c) {
+    const double distance = candidate_range_bearing[c].x();
+    const double bearing = candidate_range_bearing[c].y();
+    const Eigen::Matrix2d S = marginal.innovation_covariance(
+        linearize_marginal(candidates[c], candidate_range_bearing[c]));
     const double sigma_range = std::sqrt(S(0, 0));
     const double sigma_bearing = std::sqrt(S(1, 1));
     if (distance + 2.0 * sigma_range <= config_.max_range &&
         (full_circle || std::abs(bearing) + 2.0 * sigma_bearing <= half_fov)) {
-      expected.push_back(slot.id);
+      expected.push_back(candidates[c]);
     }
   }
 
@@ -246,19 +317,18 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   if (std::isfinite(config_.association_radius)) {
     const double r2 = config_.association_radius * config_.association_radius;
     options.pair_filter = [&](std::size_t i, LandmarkId id) {
-      return (filter_.mean().segment<2>(filter_.landmark(id).offset) - placed[i]).squaredNorm() <=
-             r2;
+      return (marginal_mean.segment<2>(marginal_column.at(id)) - placed[i]).squaredNorm() <= r2;
     };
   }
   const association::LinearizeFunction linearize_pair =
       [&](std::size_t i, LandmarkId id) -> std::optional<LinearizedObservation> {
     if (!usable[i]) return std::nullopt;
-    return linearize(id, readings[i]);
+    return linearize_marginal(id, readings[i]);
   };
   const association::CompatibilityTable table =
-      association::individual_compatibility(filter_, n, candidates, linearize_pair, options);
+      association::individual_compatibility(marginal, n, candidates, linearize_pair, options);
   const association::Association chosen =
-      association::associate(filter_, table, method, config_.jcbb);
+      association::associate(marginal, table, method, config_.jcbb);
   stats.pairs_tested = table.pairs_tested;
   stats.association_nodes = chosen.nodes;
   stats.association_complete = chosen.complete;
@@ -268,13 +338,16 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   std::unordered_map<LandmarkId, int> detected;
   if (config_.batch_update) {
     if (chosen.pairings > 0) {
+      // The table's Jacobians point into the marginal: the same linearisation with
+      // the filter's columns.
       std::vector<LinearizedObservation> paired;
       for (std::size_t i = 0; i < n; ++i) {
-        if (chosen.candidate_of_reading[i] < 0) continue;
-        paired.push_back(chosen.chosen(table, i).observation);
-        if (config_.update_noise) {
-          paired.back().R =
-              config_.update_noise(chosen.landmark_of_reading[i], readings[i], paired.back().R);
+        if (chosen.candidate_of_reading[i] >= 0) {
+          paired.push_back(linearize(chosen.landmark_of_reading[i], readings[i]));
+          if (config_.update_noise) {
+            paired.back().R =
+                config_.update_noise(chosen.landmark_of_reading[i], readings[i], paired.back().R);
+          }
         }
       }
       filter_.update(stack_observations(paired), config_.covariance_form);
@@ -383,7 +456,8 @@ ScanStatistics RangeBearingSlam::observe_unknown(const std::vector<Eigen::Vector
   return stats;
 }
 
-void RangeBearingSlam::handle_new_readings(const std::vector<Eigen::Vector2d>& readings,
+template <class Filter>
+void BasicRangeBearingSlam<Filter>::handle_new_readings(const std::vector<Eigen::Vector2d>& readings,
                                            const std::vector<std::size_t>& fresh, double gate,
                                            ScanStatistics& stats) {
   // Tentatives too old to be confirmed go first.
@@ -466,5 +540,8 @@ void RangeBearingSlam::handle_new_readings(const std::vector<Eigen::Vector2d>& r
   }
   tentatives_.swap(kept);
 }
+
+template class BasicRangeBearingSlam<EkfSlam>;
+template class BasicRangeBearingSlam<CompressedEkfSlam>;
 
 }  // namespace ekfslam::pipelines

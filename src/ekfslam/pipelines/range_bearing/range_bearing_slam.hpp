@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "ekfslam/association/associate.hpp"
+#include "ekfslam/core/compressed_ekf_slam.hpp"
 #include "ekfslam/core/ekf_slam.hpp"
 #include "ekfslam/models/range_bearing_2d.hpp"
 
@@ -144,10 +145,15 @@ struct TentativeLandmark {
   long last_scan = 0;
 };
 
-class RangeBearingSlam {
+/// `Filter` is EkfSlam (RangeBearingSlam) or CompressedEkfSlam
+/// (CompressedRangeBearingSlam): the same equations, so the same estimates up to
+/// rounding; the compressed filter's updates cost O(|A|^2) in the active set
+/// instead of O(n^2) in the map (Guivant & Nebot 2001).
+template <class Filter>
+class BasicRangeBearingSlam {
  public:
-  RangeBearingSlam(const RangeBearingSlamConfig& config, const Eigen::Vector3d& initial_pose,
-                   const Eigen::Matrix3d& initial_covariance = Eigen::Matrix3d::Zero());
+  BasicRangeBearingSlam(const RangeBearingSlamConfig& config, const Eigen::Vector3d& initial_pose,
+                        const Eigen::Matrix3d& initial_covariance = Eigen::Matrix3d::Zero());
 
   /// Unicycle prediction with the measured (v, omega) held over dt.
   void predict_unicycle(const Eigen::Vector2d& odometry, double dt);
@@ -187,12 +193,17 @@ class RangeBearingSlam {
 
   Eigen::Vector3d pose() const { return filter_.platform_mean(); }
   Eigen::Matrix3d pose_covariance() const { return filter_.platform_covariance(); }
-  const EkfSlam& filter() const { return filter_; }
-  EkfSlam& filter() { return filter_; }
+  const Filter& filter() const { return filter_; }
+  Filter& filter() { return filter_; }
   const RangeBearingSlamConfig& config() const { return config_; }
 
  private:
   Eigen::Matrix2d noise_for(const Eigen::Vector2d& range_bearing) const;
+  /// The observation of landmark `id` at `landmark_mean`, its state block at column
+  /// `column` (of the filter, or of the association's marginal filter).
+  LinearizedObservation linearize_at(LandmarkId id, const Eigen::Vector2d& landmark_mean,
+                                     Eigen::Index column,
+                                     const Eigen::Vector2d& range_bearing) const;
   void wrap_heading();
   /// Books a gate rejection of a mapped landmark; true if it was removed for it.
   bool note_rejection(LandmarkId id, const Eigen::Vector2d& range_bearing, double gate);
@@ -232,7 +243,12 @@ class RangeBearingSlam {
   long scan_ = 0;
 
   RangeBearingSlamConfig config_;
-  EkfSlam filter_;
+  Filter filter_;
 };
+
+using RangeBearingSlam = BasicRangeBearingSlam<EkfSlam>;
+using CompressedRangeBearingSlam = BasicRangeBearingSlam<CompressedEkfSlam>;
+extern template class BasicRangeBearingSlam<EkfSlam>;
+extern template class BasicRangeBearingSlam<CompressedEkfSlam>;
 
 }  // namespace ekfslam::pipelines
