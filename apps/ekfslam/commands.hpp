@@ -10,5 +10,6 @@ void register_sim2d_command(CLI::App& app);   // sim2d, consistency
 void register_eval_command(CLI::App& app);
 void register_mrclam_command(CLI::App& app);
 void register_victoria_command(CLI::App& app);
+void register_stereo_eval_command(CLI::App& app);
 
 }  // namespace ekfslam::app

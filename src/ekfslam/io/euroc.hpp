@@ -42,8 +42,8 @@ struct EurocStereoSequence {
   std::filesystem::path directory;
   EurocCameraSensor cam0;
   EurocCameraSensor cam1;
-  vision::StereoRig rig;  ///< cam0 = left, cam1 = right, from T_BS of both
-  std::vector<EurocStereoFrame> frames;  ///< frames whose stamp is in both data.csv
+  vision::StereoRig rig;                  ///< cam0 = left, cam1 = right, from T_BS of both
+  std::vector<EurocStereoFrame> frames;   ///< frames whose stamp is in both data.csv
   std::optional<Trajectory> groundtruth;  ///< body pose in the world
 };
 

@@ -22,8 +22,8 @@ vision::PinholeCamera read_opencv_camera(const std::filesystem::path& file, int 
                                          int height = 0);
 
 struct OpenCvStereoCalibration {
-  vision::PinholeCamera left;   ///< M1, D1
-  vision::PinholeCamera right;  ///< M2, D2
+  vision::PinholeCamera left;                   ///< M1, D1
+  vision::PinholeCamera right;                  ///< M2, D2
   std::optional<Eigen::Matrix3d> R_right_left;  ///< R, if present
   std::optional<Eigen::Vector3d> t_right_left;  ///< T, if present
 

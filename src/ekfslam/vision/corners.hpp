@@ -26,15 +26,18 @@ struct Corner {
 };
 
 struct HarrisParams {
-  int block_size = 3;     ///< side of the box window over which gradients are summed
-  int aperture = 3;       ///< Sobel aperture
-  double k = 0.04;        ///< det(M) - k trace(M)^2
+  /// Side of the box window over which gradients are summed. 5 gives ~20 % fewer
+  /// corners but places them worse for stereo (tsukuba: 91 % within 1 px against 92 %).
+  int block_size = 3;
+  int aperture = 3;  ///< Sobel aperture
+  double k = 0.04;   ///< det(M) - k trace(M)^2
   /// Absolute floor, as the contrast (grey levels) of an ideal right-angle corner
   /// whose Harris measure the floor equals. Harris grows with contrast^4, so a floor
-  /// at 3 grey levels (about the sensor noise of 8-bit cameras) is 10^-4 of the measure
-  /// of an ordinary 30-level corner: it removes flat noise maxima, not shadowed corners.
-  double min_corner_contrast = 3.0;
-  int border = 8;         ///< no corners closer than this to the image edge
+  /// at 4 grey levels is 3·10^-4 of the measure of an ordinary 30-level corner: it
+  /// removes the maxima of flat regions with sensor noise (sigma = 1 grey level gives
+  /// none, tested) but keeps most corners in a 3x darker shadow.
+  double min_corner_contrast = 4.0;
+  int border = 8;  ///< no corners closer than this to the image edge
 };
 
 /// Harris measure per pixel (CV_32F, same size as `gray`, CV_8U input), from
@@ -56,15 +59,16 @@ std::vector<Corner> detect_locally_maximal(const cv::Mat& gray, int half_window 
                                            const HarrisParams& params = {});
 
 /// Percent Threshold selection: 3x3 local maxima above fraction * max(response).
-std::vector<Corner> percent_threshold_corners(const cv::Mat& response, double fraction,
-                                              int border);
+std::vector<Corner> percent_threshold_corners(const cv::Mat& response, double fraction, int border);
 /// Harris + Percent Threshold (fraction 0.01 = 1 %).
 std::vector<Corner> detect_percent_threshold(const cv::Mat& gray, double fraction = 0.01,
                                              const HarrisParams& params = {});
 
 struct ShiTomasiParams {
-  int window = 7;              ///< side of the window over which G is summed (eq. 8.8)
-  double min_eigenvalue = 1e-3;  ///< lambda of eq. 8.9, in cv::cornerMinEigenVal's units
+  int window = 7;  ///< side of the window over which G is summed (eq. 8.8)
+  /// lambda of eq. 8.9 as the window mean of the squared gradient, (grey level / px)^2:
+  /// 100 asks for gradients of about 10 grey levels per pixel in both directions.
+  double min_eigenvalue = 100.0;
   double min_distance = 10.0;  ///< pixels between accepted windows
   int max_count = 0;           ///< 0: no limit
   int border = 8;

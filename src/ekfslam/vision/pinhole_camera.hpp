@@ -68,10 +68,9 @@ class PinholeCamera {
   /// Camera-frame point (Z > 0) -> pixel. Optional Jacobians with respect to the
   /// point (2x3) and to the intrinsics fx, fy, cx, cy, k1, k2, p1, p2, k3 (2x9).
   /// Points with Z <= 0 give NaN pixels (callers test is_in_front()).
-  Eigen::Vector2d project(const Eigen::Vector3d& point_in_camera,
-                          Eigen::Matrix<double, 2, 3>* J_point = nullptr,
-                          Eigen::Matrix<double, 2, kCameraIntrinsicsDim>* J_intrinsics =
-                              nullptr) const;
+  Eigen::Vector2d project(
+      const Eigen::Vector3d& point_in_camera, Eigen::Matrix<double, 2, 3>* J_point = nullptr,
+      Eigen::Matrix<double, 2, kCameraIntrinsicsDim>* J_intrinsics = nullptr) const;
   static bool is_in_front(const Eigen::Vector3d& point_in_camera) {
     return point_in_camera.z() > 0.0;
   }

@@ -31,8 +31,10 @@ struct StereoMatchParams {
   int half_window = 2;                        ///< 5x5 patches
   int min_disparity = 1;
   int max_disparity = 64;
-  /// Reject a best score below this (NCC in [-1, 1]).
-  double min_score = 0.7;
+  /// Reject a best score below this (NCC in [-1, 1]). 0.9: on Middlebury (tsukuba,
+  /// venus, aloe) 0.7 -> 0.9 raises the share within 1 px by 1-3 points for ~15 %
+  /// fewer matches.
+  double min_score = 0.9;
   /// Reject patches whose grey-level standard deviation is below this: NCC of a flat
   /// patch is noise.
   double min_patch_stddev = 2.0;
@@ -40,15 +42,24 @@ struct StereoMatchParams {
   /// this many pixels of the corner (0: exactly on it).
   int cross_check_tolerance = 0;
   bool cross_check = true;
+  /// Uniqueness: reject when another peak of the score curve (a local maximum at
+  /// least 2 disparities from the best) comes within this margin of the best score.
+  /// Corners on occluding contours see both surfaces in their 5x5 patch and give two
+  /// peaks (foreground and background); 0 disables the test.
+  double uniqueness_margin = 0.02;
+  /// 0: one window centred on the corner (the paper). s > 0: also the eight windows
+  /// offset by s pixels (multiple windows), keeping the best score per disparity.
+  int window_shift = 0;
 };
 
 /// Why a corner has no (valid) match.
 enum class StereoMatchStatus {
   kMatched,
-  kOutOfRange,      ///< patch or search range leaves the image
-  kFlatPatch,       ///< reference patch below min_patch_stddev
-  kLowScore,        ///< best NCC below min_score
-  kAtRangeLimit,    ///< best score at the end of the disparity range (no parabola)
+  kOutOfRange,    ///< patch or search range leaves the image
+  kFlatPatch,     ///< reference patch below min_patch_stddev
+  kLowScore,      ///< best NCC below min_score
+  kAtRangeLimit,  ///< best score at the end of the disparity range (no parabola)
+  kAmbiguous,     ///< a second peak within uniqueness_margin of the best
   kCrossCheckFailed,
 };
 

@@ -19,8 +19,8 @@ namespace ekfslam::vision {
 /// Two ideal, row-aligned cameras sharing f, cx, cy (KITTI's P0/P1, swing_sample,
 /// Middlebury, or the output of StereoRectifier).
 struct RectifiedStereo {
-  double f = 1.0;         ///< focal length, pixels (fx = fy)
-  double cx = 0.0;        ///< principal point, pixels
+  double f = 1.0;   ///< focal length, pixels (fx = fy)
+  double cx = 0.0;  ///< principal point, pixels
   double cy = 0.0;
   double baseline = 1.0;  ///< metres, > 0: the right camera sits at +baseline along x
   int width = 0;
