@@ -15,8 +15,9 @@
 //  - MRPT takes one std for range and one for yaw: the model's range sigma at the
 //    median corrected range of robot K's sightings, and its bearing sigma.
 // The filter starts at the Vicon pose of the first event (MRPT's state is set to it,
-// covariance zero). Accuracy with ekfslam's evaluation for every column: ATE RMSE (no
-// alignment) against the Vicon at the scan times, landmark RMSE (no alignment) against
+// covariance zero). Accuracy with ekfslam's evaluation for every column: ATE RMSE (raw,
+// and after the SE(2) alignment of the positions, as the ekfslam mrclam figures) against
+// the Vicon at the scan times, landmark RMSE (no alignment) against
 // Landmark_Groundtruth.dat.
 
 #include <fmt/format.h>
@@ -130,6 +131,7 @@ MrclamInput mrclam_steps(const MrclamDataset& dataset, int robot, const pipeline
 struct RobotFigures {
   std::string name;
   double ate_rmse = 0.0;
+  double ate_aligned_rmse = 0.0;  ///< after the SE(2) alignment of the positions
   std::size_t ate_poses = 0;
   double landmark_rmse = 0.0;
   std::size_t landmarks = 0;
@@ -139,9 +141,9 @@ struct RobotFigures {
   std::string note;
 };
 
-/// ATE at the steps' times where the Vicon has a pose.
+/// ATE at the steps' times where the Vicon has a pose (SE(2)-aligned if `aligned`).
 std::pair<double, std::size_t> scan_time_ate(const std::vector<double>& times, const std::vector<Eigen::Vector3d>& poses,
-                                             const PlanarPoseInterpolator& truth) {
+                                             const PlanarPoseInterpolator& truth, bool aligned = false) {
   std::vector<Eigen::Vector3d> reference, estimate;
   for (std::size_t k = 0; k < times.size(); ++k) {
     if (const auto p = truth.at(times[k])) {
@@ -150,7 +152,8 @@ std::pair<double, std::size_t> scan_time_ate(const std::vector<double>& times, c
     }
   }
   if (reference.empty()) return {0.0, 0};
-  return {planar_ate(reference, estimate).statistics.rmse, reference.size()};
+  return {planar_ate(reference, estimate, aligned ? AlignmentMode::kSE2 : AlignmentMode::kNone).statistics.rmse,
+          reference.size()};
 }
 
 }  // namespace
@@ -175,7 +178,7 @@ int run_mrclam_mode(const CommonOptions& options) {
 
   std::vector<TableRow> rows;
   struct Sum {
-    double ate = 0.0, lm = 0.0, us = 0.0;
+    double ate = 0.0, ate_aligned = 0.0, lm = 0.0, us = 0.0;
     int n = 0;
   };
   std::map<std::string, Sum> sums;
@@ -260,6 +263,7 @@ int run_mrclam_mode(const CommonOptions& options) {
       RobotFigures f;
       f.name = run == &mrpt_run ? "MRPT (increments, constant noise)" : "ekfslam, MRPT's input";
       std::tie(f.ate_rmse, f.ate_poses) = scan_time_ate(step_times, run->poses, truth);
+      f.ate_aligned_rmse = scan_time_ate(step_times, run->poses, truth, true).first;
       const MapErrors map = landmark_errors(run->landmarks, true_landmarks);
       f.landmark_rmse = map.statistics.rmse;
       f.landmarks = map.matched;
@@ -311,6 +315,7 @@ int run_mrclam_mode(const CommonOptions& options) {
       RobotFigures f;
       f.name = "ekfslam run_mrclam_slam";
       std::tie(f.ate_rmse, f.ate_poses) = scan_time_ate(times, poses, truth);
+      f.ate_aligned_rmse = scan_time_ate(times, poses, truth, true).first;
       std::map<std::int64_t, Eigen::Vector2d> landmarks;
       for (const auto& l : result.landmarks) landmarks[l.subject] = l.mean;
       const MapErrors map = landmark_errors(landmarks, true_landmarks);
@@ -332,13 +337,15 @@ int run_mrclam_mode(const CommonOptions& options) {
     const double mrpt_total = figures[0].total_seconds;
     for (const RobotFigures& f : figures) {
       rows.push_back({fmt::format("{}", robot),
-                      {f.name, fmt::format("{:.4f} m", f.ate_rmse), fmt::format("{}", f.ate_poses),
+                      {f.name, fmt::format("{:.4f} m", f.ate_rmse), fmt::format("{:.4f} m", f.ate_aligned_rmse),
+                       fmt::format("{}", f.ate_poses),
                        fmt::format("{:.4f} m", f.landmark_rmse), fmt::format("{}", f.landmarks),
                        fmt::format("{}", f.steps), format_duration(1e-6 * f.per_step_us),
                        format_duration(f.total_seconds), fmt::format("{:.2f}", mrpt_total / f.total_seconds), f.note}});
       if (!sums.contains(f.name)) order.push_back(f.name);
       Sum& s = sums[f.name];
       s.ate += f.ate_rmse;
+      s.ate_aligned += f.ate_aligned_rmse;
       s.lm += f.landmark_rmse;
       s.us += f.per_step_us;
       ++s.n;
@@ -349,15 +356,17 @@ int run_mrclam_mode(const CommonOptions& options) {
     for (const std::string& name : order) {
       const Sum& s = sums[name];
       const double n = s.n;
-      rows.push_back({"mean", {name, fmt::format("{:.4f} m", s.ate / n), "", fmt::format("{:.4f} m", s.lm / n), "", "",
+      rows.push_back({"mean", {name, fmt::format("{:.4f} m", s.ate / n), fmt::format("{:.4f} m", s.ate_aligned / n), "",
+                               fmt::format("{:.4f} m", s.lm / n), "", "",
                                format_duration(1e-6 * s.us / n), "", fmt::format("{:.2f}", mrpt_us / s.us), ""}});
     }
   }
   fmt::print("\n");
-  print_table({"robot", "filter", "ATE RMSE", "poses", "landmark RMSE", "landmarks", "steps", "time/step", "total",
+  print_table({"robot", "filter", "ATE RMSE", "ATE SE2-aligned", "poses", "landmark RMSE", "landmarks", "steps", "time/step", "total",
                "MRPT/this", "notes"},
               rows, 2, true);
-  fmt::print("\nATE at the scan times (no alignment) against the Vicon; landmark RMSE (no alignment) against the survey;\n"
+  fmt::print("\nATE at the scan times against the Vicon, raw and after the SE(2) alignment of the positions;\n"
+             "landmark RMSE (no alignment) against the survey;\n"
              "time/step = filter time / scans (MRPT steps); MRPT/this = time ratio.\n");
   return 0;
 }
