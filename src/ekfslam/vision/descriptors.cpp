@@ -1,21 +1,20 @@
 #include "ekfslam/vision/descriptors.hpp"
 
 #include <Eigen/Core>
-#include <opencv2/imgproc.hpp>
-
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
 namespace ekfslam::vision {
 namespace {
 
 // Lowe's (and OpenCV's) descriptor constants.
-constexpr int kCells = 4;                // d: cells per side
-constexpr int kOrientationBins = 8;      // n: orientation bins per cell
+constexpr int kCells = 4;            // d: cells per side
+constexpr int kOrientationBins = 8;  // n: orientation bins per cell
 constexpr int kDescriptorLength = kCells * kCells * kOrientationBins;
 constexpr float kCellWidthPerSigma = 3.0f;
 constexpr float kMagnitudeClip = 0.2f;
@@ -33,8 +32,8 @@ SiftDescriptorExtractor::SiftDescriptorExtractor(const SiftDescriptorOptions& op
   const auto sigma = static_cast<float>(options_.scale);
   const float cell_width = kCellWidthPerSigma * sigma;
   // The circle that holds the (d+1)-cell square at any rotation (OpenCV's radius).
-  descriptor_radius_ =
-      static_cast<int>(std::lround(cell_width * std::numbers::sqrt2_v<float> * (kCells + 1) * 0.5f));
+  descriptor_radius_ = static_cast<int>(
+      std::lround(cell_width * std::numbers::sqrt2_v<float> * (kCells + 1) * 0.5f));
   orientation_radius_ = static_cast<int>(std::lround(kOrientationRadiusPerSigma * sigma));
 
   // Weights depend on the distance from the centre only: tabulate by i^2 + j^2.
@@ -64,10 +63,9 @@ void SiftDescriptorExtractor::prepare(const cv::Mat& grey) {
   }
   cv::Mat grey_float;
   grey.convertTo(grey_float, CV_32F);
-  const double blur = std::sqrt(std::max(options_.scale * options_.scale -
-                                             options_.assumed_camera_blur *
-                                                 options_.assumed_camera_blur,
-                                         0.01));
+  const double blur = std::sqrt(std::max(
+      options_.scale * options_.scale - options_.assumed_camera_blur * options_.assumed_camera_blur,
+      0.01));
   cv::GaussianBlur(grey_float, smoothed_, cv::Size(), blur, blur);
   // Central differences, y pointing up (OpenCV's SIFT convention).
   cv::Mat dx;
@@ -112,8 +110,8 @@ float SiftDescriptorExtractor::dominant_orientation(int x, int y) const {
                   (histogram[k - 1] + histogram[k + 1]) * (4.0f / 16.0f) +
                   histogram[k] * (6.0f / 16.0f);
   }
-  const int peak = static_cast<int>(std::max_element(smoothed.begin(), smoothed.end()) -
-                                    smoothed.begin());
+  const int peak =
+      static_cast<int>(std::max_element(smoothed.begin(), smoothed.end()) - smoothed.begin());
   const float left = smoothed[(peak + n - 1) % n];
   const float right = smoothed[(peak + 1) % n];
   const float curvature = left - 2.0f * smoothed[peak] + right;

@@ -3,12 +3,11 @@
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <Eigen/SVD>
-#include <opencv2/imgproc.hpp>
-
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
+#include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
 namespace ekfslam::vision {
@@ -206,9 +205,9 @@ KltTracker::KltTracker(const KltOptions& options) : options_(options) {
 }
 
 KltPyramid KltTracker::make_pyramid(const cv::Mat& grey) const {
-  const double reach = std::max<double>(options_.half_window,
-                                        options_.affine_half_window * options_.max_affine_stretch *
-                                            std::sqrt(2.0));
+  const double reach =
+      std::max<double>(options_.half_window,
+                       options_.affine_half_window * options_.max_affine_stretch * std::sqrt(2.0));
   return KltPyramid(grey, options_.pyramid_levels, static_cast<int>(std::ceil(reach)) + 4);
 }
 
@@ -240,7 +239,8 @@ std::vector<Track> KltTracker::track(const KltPyramid& previous, const KltPyrami
       const Eigen::Matrix2d inverse = forward.affine.inverse();
       const Track backward = track_one(current, previous, forward.point, points[k], inverse);
       if (backward.status == TrackStatus::kOutOfImage ||
-          backward.status == TrackStatus::kLowTexture || backward.status == TrackStatus::kDiverged) {
+          backward.status == TrackStatus::kLowTexture ||
+          backward.status == TrackStatus::kDiverged) {
         forward.status = TrackStatus::kForwardBackward;
         forward.forward_backward_error = std::numeric_limits<double>::infinity();
       } else {
@@ -327,7 +327,8 @@ Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& curren
         const double dx = (gyy * ex - gxy * ey) / determinant;
         const double dy = (gxx * ey - gxy * ex) / determinant;
         ++result.iterations;
-        if (iteration > 0 && std::abs(dx + previous_dx) < 0.01 && std::abs(dy + previous_dy) < 0.01) {
+        if (iteration > 0 && std::abs(dx + previous_dx) < 0.01 &&
+            std::abs(dy + previous_dy) < 0.01) {
           // Oscillating between two positions: settle in the middle.
           qx += 0.5 * dx;
           qy += 0.5 * dy;
@@ -343,7 +344,8 @@ Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& curren
     }
     if (low_texture_at_finest) {
       result.status = TrackStatus::kLowTexture;
-      result.point = cv::Point2f(static_cast<float>(position.x()), static_cast<float>(position.y()));
+      result.point =
+          cv::Point2f(static_cast<float>(position.x()), static_cast<float>(position.y()));
       return result;
     }
   }
@@ -357,8 +359,8 @@ Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& curren
     const int count = (2 * h + 1) * (2 * h + 1);
     sample_translated_window(previous.image(0), tx, ty, h, work.templ.data());
     const WindowStatistics t_stats = statistics(work.templ.data(), count);
-    if (!sample_translated_window(current.image(0), position.x() + border, position.y() + border,
-                                  h, work.warped.data())) {
+    if (!sample_translated_window(current.image(0), position.x() + border, position.y() + border, h,
+                                  work.warped.data())) {
       result.status = TrackStatus::kOutOfImage;
       return result;
     }
@@ -396,8 +398,7 @@ Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& curren
         }
       }
     }
-    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> solver(
-        hessian.selfadjointView<Eigen::Lower>());
+    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> solver(hessian.selfadjointView<Eigen::Lower>());
     if (solver.info() != Eigen::Success || !(solver.rcond() > 1e-10)) {
       result.status = TrackStatus::kLowTexture;
       return result;
@@ -450,7 +451,7 @@ Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& curren
       const Eigen::Vector2d new_c = c - new_A * delta_t;
       last_step = 0.0;
       for (const Eigen::Vector2d& corner : {Eigen::Vector2d(-ha, -ha), Eigen::Vector2d(ha, -ha),
-                                           Eigen::Vector2d(-ha, ha), Eigen::Vector2d(ha, ha)}) {
+                                            Eigen::Vector2d(-ha, ha), Eigen::Vector2d(ha, ha)}) {
         last_step = std::max(last_step, ((new_A - A) * corner + (new_c - c)).norm());
       }
       A = new_A;

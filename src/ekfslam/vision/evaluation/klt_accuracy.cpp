@@ -50,7 +50,8 @@ double median(const std::vector<double>& values) {
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(n / 2), v.end());
   const double upper = v[n / 2];
   if (n % 2 == 1) return upper;
-  return 0.5 * (upper + *std::max_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(n / 2)));
+  return 0.5 *
+         (upper + *std::max_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(n / 2)));
 }
 
 cv::Mat read_grey(const std::filesystem::path& path) {
@@ -69,7 +70,8 @@ Eigen::Matrix3d read_homography(const std::filesystem::path& path) {
   cv::Mat H;
   storage["H13"] >> H;
   if (H.rows != 3 || H.cols != 3) {
-    throw std::runtime_error(fmt::format("KLT evaluation: {} holds no 3x3 matrix H13", path.string()));
+    throw std::runtime_error(
+        fmt::format("KLT evaluation: {} holds no 3x3 matrix H13", path.string()));
   }
   H.convertTo(H, CV_64F);
   Eigen::Matrix3d result;
@@ -127,7 +129,8 @@ TrackerFigures figures(const std::string& name, const std::vector<Eigen::Vector2
   f.tracked = static_cast<int>(errors.size());
   f.median_error = median(errors);
   f.p90_error = percentile(errors, 0.9);
-  f.gross_share = errors.empty() ? 0.0 : static_cast<double>(gross) / static_cast<double>(errors.size());
+  f.gross_share =
+      errors.empty() ? 0.0 : static_cast<double>(gross) / static_cast<double>(errors.size());
   return f;
 }
 
@@ -149,9 +152,9 @@ KltScenario run_trackers(const cv::Mat& first, const cv::Mat& second,
     const double start = cpu_ms();
     const KltPyramid first_pyramid = tracker.make_pyramid(first);
     const KltPyramid second_pyramid = tracker.make_pyramid(second);
-    const std::vector<Track> tracks = tracker.track(
-        first_pyramid, second_pyramid, points, guesses.empty() ? nullptr : &guesses,
-        affine_guesses.empty() || mode == 1 ? nullptr : &affine_guesses);
+    const std::vector<Track> tracks =
+        tracker.track(first_pyramid, second_pyramid, points, guesses.empty() ? nullptr : &guesses,
+                      affine_guesses.empty() || mode == 1 ? nullptr : &affine_guesses);
     const double elapsed = cpu_ms() - start;
     std::vector<cv::Point2f> positions;
     std::vector<int> status;
@@ -172,11 +175,11 @@ KltScenario run_trackers(const cv::Mat& first, const cv::Mat& second,
   std::vector<float> error;
   const int side = 2 * options.klt.half_window + 1;
   const double start = cpu_ms();
-  cv::calcOpticalFlowPyrLK(
-      first, second, points, next, found, error, cv::Size(side, side), options.klt.pyramid_levels,
-      cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, options.klt.max_iterations,
-                       options.klt.epsilon),
-      guesses.empty() ? 0 : cv::OPTFLOW_USE_INITIAL_FLOW);
+  cv::calcOpticalFlowPyrLK(first, second, points, next, found, error, cv::Size(side, side),
+                           options.klt.pyramid_levels,
+                           cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS,
+                                            options.klt.max_iterations, options.klt.epsilon),
+                           guesses.empty() ? 0 : cv::OPTFLOW_USE_INITIAL_FLOW);
   const double elapsed = cpu_ms() - start;
   std::vector<int> status;
   for (unsigned char f : found) status.push_back(f ? 0 : 2);
@@ -337,8 +340,8 @@ KltAccuracyReport evaluate_klt_accuracy(const std::string& datasets_dir,
       {"basketball1", samples / "optical_flow" / "basketball1.png"},
       {"graf1", samples / "homography" / "graf1.png"},
       {"box_in_scene", samples / "homography" / "box_in_scene.png"},
-      {"euroc_cam0_0", root / "euroc_V1_01_easy_micro" / "mav0" / "cam0" / "data" /
-                           "1403715273262142976.png"},
+      {"euroc_cam0_0",
+       root / "euroc_V1_01_easy_micro" / "mav0" / "cam0" / "data" / "1403715273262142976.png"},
   };
   KltAccuracyReport report;
   std::vector<std::vector<double>> medians(3);
@@ -346,8 +349,7 @@ KltAccuracyReport evaluate_klt_accuracy(const std::string& datasets_dir,
     const cv::Mat grey = read_grey(path);
     const Eigen::Vector2d centre(0.5 * (grey.cols - 1), 0.5 * (grey.rows - 1));
     const std::vector<AffineWarp> warps = {
-        AffineWarp::about("rotation 5 deg, shift (2.3, -1.7)", centre, 5.0, 1.0, 0.0,
-                          {2.3, -1.7}),
+        AffineWarp::about("rotation 5 deg, shift (2.3, -1.7)", centre, 5.0, 1.0, 0.0, {2.3, -1.7}),
         AffineWarp::about("scale 1.08, shift (1.4, 2.2)", centre, 0.0, 1.08, 0.0, {1.4, 2.2}),
         AffineWarp::about("shear 0.08, shift (-2.1, 1.3)", centre, 0.0, 1.0, 0.08, {-2.1, 1.3}),
         AffineWarp::about("rot -7 deg, scale 0.93, shear 0.05, shift (3.2, -2.4)", centre, -7.0,
@@ -366,19 +368,20 @@ KltAccuracyReport evaluate_klt_accuracy(const std::string& datasets_dir,
   const cv::Mat graf1 = read_grey(samples / "homography" / "graf1.png");
   const cv::Mat graf3 = read_grey(samples / "homography" / "graf3.png");
   const Eigen::Matrix3d H = read_homography(samples / "homography" / "H1to3p.xml");
-  report.scenarios.push_back(evaluate_klt_on_homography(graf1, graf3, "graf1->graf3", H, -1.0,
-                                                        false, options));
-  report.scenarios.push_back(evaluate_klt_on_homography(graf1, graf3, "graf1->graf3", H, 3.0,
-                                                        false, options));
-  report.scenarios.push_back(evaluate_klt_on_homography(graf1, graf3, "graf1->graf3", H, 3.0,
-                                                        true, options));
+  report.scenarios.push_back(
+      evaluate_klt_on_homography(graf1, graf3, "graf1->graf3", H, -1.0, false, options));
+  report.scenarios.push_back(
+      evaluate_klt_on_homography(graf1, graf3, "graf1->graf3", H, 3.0, false, options));
+  report.scenarios.push_back(
+      evaluate_klt_on_homography(graf1, graf3, "graf1->graf3", H, 3.0, true, options));
   return report;
 }
 
 std::string format_klt_accuracy(const KltAccuracyReport& report) {
   std::string out;
-  out += "KLT accuracy (error = distance to the true position, px; dropped = share removed by "
-         "the dissimilarity check)\n";
+  out +=
+      "KLT accuracy (error = distance to the true position, px; dropped = share removed by "
+      "the dissimilarity check)\n";
   for (const KltScenario& s : report.scenarios) {
     out += fmt::format("  {} | {} | start {} | {} points\n", s.image, s.motion, s.initialisation,
                        s.points);

@@ -40,12 +40,12 @@ struct AffineWarp {
 cv::Mat warp_affine_exact(const cv::Mat& grey, const AffineWarp& warp);
 
 struct KltAccuracyOptions {
-  KltOptions klt;                  // window, levels, iterations shared by all trackers
-  int max_points = 300;            // cv::goodFeaturesToTrack
+  KltOptions klt;        // window, levels, iterations shared by all trackers
+  int max_points = 300;  // cv::goodFeaturesToTrack
   double quality_level = 0.01;
   double min_distance = 10.0;
-  double pre_blur_sigma = 0.7;     // smoothing of the source before warping (px)
-  double noise_sigma = 0.0;        // Gaussian noise added to both images (grey levels)
+  double pre_blur_sigma = 0.7;  // smoothing of the source before warping (px)
+  double noise_sigma = 0.0;     // Gaussian noise added to both images (grey levels)
   unsigned seed = 1;
   /// Points whose true position is closer than this to the border are left out.
   int border_margin = 24;
@@ -59,9 +59,9 @@ struct TrackerFigures {
   int lost_other = 0;          // out of image, low texture, diverged
   double median_error = 0.0;   // px, over the tracks it kept
   double p90_error = 0.0;
-  double gross_share = 0.0;    // kept tracks more than 1 px off
+  double gross_share = 0.0;           // kept tracks more than 1 px off
   double median_dissimilarity = 0.0;  // ours: over the tracks that got one (NaN for OpenCV)
-  double cpu_ms = 0.0;         // tracking only (pyramids included for ours)
+  double cpu_ms = 0.0;                // tracking only (pyramids included for ours)
 
   double share_dropped() const {
     return points > 0 ? static_cast<double>(dropped_dissimilar) / points : 0.0;

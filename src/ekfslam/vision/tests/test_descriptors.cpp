@@ -158,7 +158,8 @@ MatchingScore match_under_warp(const AffineWarp& warp, DescriptorOrientation ori
     const cv::Point2f& q = warped_points[m.train];
     ++score.accepted;
     if (std::hypot(static_cast<double>(q.x) - truth.x(), static_cast<double>(q.y) - truth.y()) <=
-        2.0) ++score.correct;
+        2.0)
+      ++score.correct;
   }
   return score;
 }
@@ -168,8 +169,8 @@ TEST(Descriptors, RatioTestMatchesARealImageToARotatedScaledCopy) {
   const Eigen::Vector2d centre(0.5 * (image.cols - 1), 0.5 * (image.rows - 1));
   const AffineWarp warp =
       AffineWarp::about("rotation 30 deg, scale 0.9", centre, 30.0, 0.9, 0.0, {4.0, -3.0});
-  const MatchingScore rotated = match_under_warp(warp, DescriptorOrientation::kDominantGradient,
-                                                 false);
+  const MatchingScore rotated =
+      match_under_warp(warp, DescriptorOrientation::kDominantGradient, false);
   std::cout << "dominant orientation: " << rotated.correct << " / " << rotated.accepted
             << " correct\n";
   // Lowe (2004, fig. 11): the 0.8 ratio removes 90 % of the false matches; with no

@@ -64,9 +64,9 @@ TEST(Klt, AffineTrackerIsAccurateToAHundredthOfAPixelOnARealImage) {
   const KltScenario s = evaluate_klt_on_warp(image, "euroc", warp, evaluation_options());
   const TrackerFigures& affine = s.trackers[0];
   const TrackerFigures& opencv = s.trackers[2];
-  std::cout << "affine median " << affine.median_error << " p90 " << affine.p90_error
-            << " kept " << affine.tracked << "/" << affine.points << "; opencv median "
-            << opencv.median_error << "\n";
+  std::cout << "affine median " << affine.median_error << " p90 " << affine.p90_error << " kept "
+            << affine.tracked << "/" << affine.points << "; opencv median " << opencv.median_error
+            << "\n";
   // The target of the issue; measured 0.02 px over 20 warped real images.
   EXPECT_LT(affine.median_error, 0.05);
   EXPECT_LT(affine.p90_error, 0.15);
@@ -141,7 +141,8 @@ ChangedPair changed_pair() {
     const Eigen::Vector2d q = pair.warp.apply(Eigen::Vector2d(pair.points[k].x, pair.points[k].y));
     const cv::Point target(static_cast<int>(q.x()) - 15, static_cast<int>(q.y()) - 15);
     const cv::Point donor(image.cols - 1 - target.x - 31, image.rows - 1 - target.y - 31);
-    source(cv::Rect(donor, cv::Size(31, 31))).copyTo(pair.second(cv::Rect(target, cv::Size(31, 31))));
+    source(cv::Rect(donor, cv::Size(31, 31)))
+        .copyTo(pair.second(cv::Rect(target, cv::Size(31, 31))));
     pair.changed[k] = true;
   }
   return pair;
@@ -235,9 +236,8 @@ TEST(Klt, GivenWarpStartsTheAffineStageDirectly) {
     guesses.emplace_back(static_cast<float>(q.x() + 1.5), static_cast<float>(q.y() - 1.3));
   }
   KltTracker tracker;
-  const std::vector<Track> tracks = tracker.track(tracker.make_pyramid(source),
-                                                  tracker.make_pyramid(warped), points, &guesses,
-                                                  &affine);
+  const std::vector<Track> tracks = tracker.track(
+      tracker.make_pyramid(source), tracker.make_pyramid(warped), points, &guesses, &affine);
   std::vector<double> errors;
   for (std::size_t k = 0; k < points.size(); ++k) {
     if (!tracks[k].ok()) continue;

@@ -141,8 +141,8 @@ TEST(Triangulation, PropagatedCovarianceMatchesMonteCarlo) {
                            pinhole_ray(head.K, head.R_right, head.c_right, right_pixel, &J_right));
   const double sigma = 0.1;  // px: small enough for the linearisation to hold
   const Eigen::Matrix2d pixel_covariance = sigma * sigma * Eigen::Matrix2d::Identity();
-  const Eigen::Matrix3d predicted = midpoint_covariance(
-      midpoint_pixel_jacobian(r, J_left, J_right), pixel_covariance, pixel_covariance);
+  const Eigen::Matrix3d predicted = midpoint_covariance(midpoint_pixel_jacobian(r, J_left, J_right),
+                                                        pixel_covariance, pixel_covariance);
 
   std::mt19937 random(3);
   std::normal_distribution<double> noise(0.0, sigma);
@@ -192,7 +192,8 @@ TEST(Triangulation, RejectsBadRays) {
   EXPECT_THROW(triangulate_midpoint(good, Ray{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()}),
                std::invalid_argument);
   EXPECT_THROW(triangulate_midpoint(
-                   good, Ray{Eigen::Vector3d(std::numeric_limits<double>::quiet_NaN(), 0.0, 0.0), Eigen::Vector3d::UnitZ()}),
+                   good, Ray{Eigen::Vector3d(std::numeric_limits<double>::quiet_NaN(), 0.0, 0.0),
+                             Eigen::Vector3d::UnitZ()}),
                std::invalid_argument);
 }
 
