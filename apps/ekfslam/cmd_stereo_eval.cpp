@@ -14,6 +14,7 @@
 
 #include "commands.hpp"
 #include "ekfslam/io/euroc.hpp"
+#include "ekfslam/vision/evaluation/klt_accuracy.hpp"
 #include "ekfslam/vision/evaluation/stereo_datasets.hpp"
 #include "ekfslam/vision/evaluation/stereo_evaluation.hpp"
 
@@ -174,8 +175,10 @@ void run_datasets(const StereoEvalOptions& options) {
   print_rectification(rectification);
   summary["rectification"] = to_json(rectification);
 
-  // Part 2 of the front end (SIFT descriptors, affine KLT) adds its figures here: a
-  // library call that returns its report, printed and stored under summary["klt"].
+  std::cout << "\n== (d) KLT accuracy: exact affine warps of real frames, graffiti 1->3 ==\n";
+  const KltAccuracyReport klt = evaluate_klt_accuracy(datasets.string());
+  std::cout << format_klt_accuracy(klt);
+  summary["klt"] = klt_accuracy_to_json(klt);
 
   write_json(options.out, summary);
 }
