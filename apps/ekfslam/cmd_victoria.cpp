@@ -42,20 +42,11 @@ void run_victoria(VictoriaOptions options) {
   fmt::print(stderr, "\rvictoria: 100 %\n");
 
   // The filter's positions at the GPS fixes, SE(2)-aligned onto the fixes.
-  const pipelines::GpsEvaluation gps_eval =
-      pipelines::evaluate_against_gps(result.gps_times, result.gps_positions, result.estimate_at_gps);
+  const pipelines::GpsEvaluation gps_eval = pipelines::evaluate_against_gps(
+      result.gps_times, result.gps_positions, result.estimate_at_gps);
   const Alignment& alignment = gps_eval.alignment;
-  // Dead reckoning at the GPS times: the nearest scan time before each fix.
-  std::vector<Eigen::Vector2d> dead_at_gps;
-  if (!result.dead_reckoning.empty()) {
-    std::size_t j = 0;
-    for (const double t : result.gps_times) {
-      while (j + 1 < result.times.size() && result.times[j + 1] <= t) ++j;
-      dead_at_gps.push_back(result.dead_reckoning[j].head<2>());
-    }
-  }
-  const pipelines::GpsEvaluation dead_eval =
-      pipelines::evaluate_against_gps(result.gps_times, result.gps_positions, dead_at_gps);
+  const pipelines::GpsEvaluation dead_eval = pipelines::evaluate_against_gps(
+      result.gps_times, result.gps_positions, result.dead_reckoning_at_gps);
 
   // Everything drawn in the GPS frame.
   PlanarRun run;
@@ -147,16 +138,20 @@ void run_victoria(VictoriaOptions options) {
       {"compressed_flushes", result.flushes},
   };
   std::ofstream(out / "summary.json") << summary.dump(2) << "\n";
-  fmt::print("victoria: {} scans, {} of {} detections used, {} landmarks, {} association, {} filter\n",
-             result.scans, result.detections_used, result.detections, result.landmark_means.size(),
-             options.association, result.filter_name);
+  fmt::print(
+      "victoria: {} scans, {} of {} detections used, {} landmarks, {} association, {} filter\n",
+      result.scans, result.detections_used, result.detections, result.landmark_means.size(),
+      options.association, result.filter_name);
   fmt::print(
       "  RMSE against GPS (SE2-aligned) {:.3f} m over {} fixes, {} GPS jumps left out ({:.3f} m "
       "over every fix; dead reckoning {:.2f} m)\n",
-      gps_eval.kept.rmse, gps_eval.kept.count, gps_eval.jumps, gps_eval.all.rmse, dead_eval.kept.rmse);
-  fmt::print("  updates {}, new landmarks {}, rejected {}, removed {}, mean NIS {:.2f} (2 if consistent)\n",
-             result.updates, result.initialized, result.rejected, result.removed,
-             result.nis_sum / updates);
+      gps_eval.kept.rmse, gps_eval.kept.count, gps_eval.jumps, gps_eval.all.rmse,
+      dead_eval.kept.rmse);
+  fmt::print(
+      "  updates {}, new landmarks {}, rejected {}, removed {}, mean NIS {:.2f} (2 if "
+      "consistent)\n",
+      result.updates, result.initialized, result.rejected, result.removed,
+      result.nis_sum / updates);
   fmt::print(
       "  wall time {:.3f} s (reading {:.3f} s, filter {:.3f} s: prediction {:.3f} s, scans {:.3f} "
       "s); filter CPU {:.3f} s\n",
@@ -184,15 +179,20 @@ void register_victoria_command(CLI::App& app) {
       ->check(CLI::IsMember({"compressed", "full"}));
   cmd->add_option("--out", options->out, "Output folder")->capture_default_str();
   auto& s = options->slam;
-  cmd->add_option("--sigma-speed", s.sigma_speed, "Encoder speed noise [m/s]")->capture_default_str();
-  cmd->add_option("--sigma-steering", s.sigma_steering, "Steering noise [rad]")->capture_default_str();
+  cmd->add_option("--sigma-speed", s.sigma_speed, "Encoder speed noise [m/s]")
+      ->capture_default_str();
+  cmd->add_option("--sigma-steering", s.sigma_steering, "Steering noise [rad]")
+      ->capture_default_str();
   cmd->add_option("--sigma-range", s.sigma_range, "Tree range noise [m]")->capture_default_str();
-  cmd->add_option("--sigma-bearing", s.sigma_bearing, "Tree bearing noise [rad]")->capture_default_str();
+  cmd->add_option("--sigma-bearing", s.sigma_bearing, "Tree bearing noise [rad]")
+      ->capture_default_str();
   cmd->add_option("--bearing-correction", s.bearing_correction,
                   "Added to every tree bearing [rad] (the extractor's half-ray offset)")
       ->capture_default_str();
-  cmd->add_option("--max-range", s.max_range, "Discard detections beyond [m]")->capture_default_str();
-  cmd->add_option("--max-radius", s.max_radius, "Discard trunks wider than [m]")->capture_default_str();
+  cmd->add_option("--max-range", s.max_range, "Discard detections beyond [m]")
+      ->capture_default_str();
+  cmd->add_option("--max-radius", s.max_radius, "Discard trunks wider than [m]")
+      ->capture_default_str();
   cmd->add_option("--gate", s.gate_probability, "Individual-compatibility gate probability")
       ->capture_default_str();
   cmd->callback([options] { run_victoria(*options); });

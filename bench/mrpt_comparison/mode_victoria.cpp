@@ -50,6 +50,7 @@ struct VictoriaConversion {
   double sigma_steering = 0.05;  ///< rad, per odometry event
   double sigma_range = 0.5;      ///< m
   double sigma_bearing = 0.02;   ///< rad
+  double bearing_correction = 0.0;  ///< rad, added to every bearing (the extractor's half ray)
   double max_range = 30.0;       ///< m: farther trees are dropped
   double min_radius = 0.0;       ///< m
   double max_radius = 1.0;       ///< m
@@ -66,6 +67,7 @@ VictoriaConversion default_conversion() {
   c.sigma_steering = p.sigma_steering;
   c.sigma_range = p.sigma_range;
   c.sigma_bearing = p.sigma_bearing;
+  c.bearing_correction = p.bearing_correction;
   c.max_range = p.max_range;
   c.min_radius = p.min_radius;
   c.max_radius = p.max_radius;
@@ -125,7 +127,7 @@ VictoriaSteps victoria_steps(const std::vector<VictoriaEvent>& events, const Vic
         for (const auto& tree : event.scan) {
           ++out.detections;
           if (tree.range > c.max_range || tree.radius < c.min_radius || tree.radius > c.max_radius) continue;
-          step.readings.push_back({tree.range, tree.bearing, -1});
+          step.readings.push_back({tree.range, tree.bearing + c.bearing_correction, -1});
           ++out.used;
         }
         out.steps.push_back(std::move(step));
@@ -285,14 +287,16 @@ int run_victoria_mode(const CommonOptions& options) {
     }
   }
 #if COMPARE_MRPT_HAS_VICTORIA_PIPELINE
-  if (options.max_steps <= 0) {
+  // The pipeline (compressed filter) on MRPT's scans, and on every scan if MRPT ran a prefix.
+  const auto run_pipeline = [&](std::size_t scans, std::vector<VictoriaFigures>& table) {
     pipelines::VictoriaSlamOptions slam;
     slam.association = jcbb ? pipelines::AssociationMethod::kJcbb : pipelines::AssociationMethod::kNearestNeighbour;
+    slam.max_scans = scans;
     slam.progress = [](double f) { fmt::print(stderr, "\r  pipeline {:3.0f} %", 100.0 * f); };
     const pipelines::VictoriaSlamResult result = pipelines::run_victoria_slam(data, slam);
     fmt::print(stderr, "\r  pipeline 100 %\n");
     VictoriaFigures f;
-    f.name = fmt::format("ekfslam run_victoria_slam ({}), every event", method);
+    f.name = fmt::format("ekfslam run_victoria_slam ({}, {} filter), every event", method, result.filter_name);
     std::vector<Eigen::Vector3d> gps, estimate;
     for (std::size_t k = 0; k < result.gps_positions.size(); ++k) {
       gps.emplace_back(result.gps_positions[k].x(), result.gps_positions[k].y(), 0.0);
@@ -311,8 +315,10 @@ int run_victoria_mode(const CommonOptions& options) {
     f.mean_step_us = result.scans > 0 ? 1e6 * result.filter_seconds / static_cast<double>(result.scans) : 0.0;
     f.median_step_us = -1.0;
     f.final_max_step_us = -1.0;
-    (prefix ? on_all : on_prefix).push_back(f);
-  }
+    table.push_back(f);
+  };
+  run_pipeline(mrpt_steps, on_prefix);
+  if (prefix && options.max_steps <= 0) run_pipeline(0, on_all);
 #endif
 
   auto print_figures = [](const std::string& title, const std::vector<VictoriaFigures>& figures) {
@@ -338,6 +344,11 @@ int run_victoria_mode(const CommonOptions& options) {
              "(MRPT's map management)\n",
              mrpt_steps, on_prefix[0].total_seconds / on_prefix[1].total_seconds,
              on_prefix[0].total_seconds / on_prefix[2].total_seconds);
+#if COMPARE_MRPT_HAS_VICTORIA_PIPELINE
+  fmt::print("time ratio MRPT / ekfslam victoria pipeline (the `ekfslam victoria` run) over the same {} scans: "
+             "{:.2f}\n",
+             mrpt_steps, on_prefix[0].total_seconds / on_prefix.back().total_seconds);
+#endif
   if (!on_all.empty()) print_figures(fmt::format("Victoria Park, all {} scans (ekfslam only)", input.steps.size()), on_all);
   return 0;
 }

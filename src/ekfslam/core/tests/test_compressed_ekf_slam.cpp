@@ -402,6 +402,18 @@ TEST(CompressedEkfSlam, ReadsOfInactiveBlocksDoNotFlush) {
   EXPECT_LT(covariance_error(full.covariance_columns(9, 4), compressed.covariance_columns(9, 4), sd,
                              sd.segment(9, 4)),
             kTolerance);
+  // Any entries in any order, active (platform, landmarks 0-2) and inactive mixed, as
+  // the association's marginal of the pose and its candidate landmarks.
+  const std::vector<Index> entries = {0, 1, 2, 40, 41, 3, 4, 7, 22, 23, 61, 62, 8};
+  const MatrixXd gathered = compressed.covariance_of(entries);
+  const auto pick = [&](const VectorXd& v) {
+    VectorXd out(static_cast<Index>(entries.size()));
+    for (std::size_t k = 0; k < entries.size(); ++k) out(static_cast<Index>(k)) = v(entries[k]);
+    return out;
+  };
+  EXPECT_LT(covariance_error(P(entries, entries), gathered, pick(sd), pick(sd)), kTolerance);
+  EXPECT_EQ((gathered - gathered.transpose()).cwiseAbs().maxCoeff(), 0.0);  // exactly symmetric
+  EXPECT_THROW(compressed.covariance_of({0, compressed.dim()}), std::out_of_range);
   EXPECT_EQ(compressed.statistics().flushes, 1u);
   EXPECT_EQ(compressed.active_landmarks(), (std::vector<LandmarkId>{0, 1, 2}));
   EXPECT_EQ(compressed.active_dim(), 9);

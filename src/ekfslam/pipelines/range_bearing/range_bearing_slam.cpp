@@ -28,8 +28,10 @@ Eigen::MatrixXd gather_covariance(const EkfSlam& filter, const std::vector<Eigen
   for (Eigen::Index j = 0; j < k; ++j) {
     // One full column (O(n)), then the rows wanted; entries (i, j) and (j, i) are the
     // same stored number, so the result is exactly symmetric.
-    const Eigen::MatrixXd column = filter.covariance_columns(indices[static_cast<std::size_t>(j)], 1);
-    for (Eigen::Index i = 0; i < k; ++i) gathered(i, j) = column(indices[static_cast<std::size_t>(i)], 0);
+    const Eigen::MatrixXd column =
+        filter.covariance_columns(indices[static_cast<std::size_t>(j)], 1);
+    for (Eigen::Index i = 0; i < k; ++i)
+      gathered(i, j) = column(indices[static_cast<std::size_t>(i)], 0);
   }
   return gathered;
 }
@@ -68,14 +70,15 @@ void BasicRangeBearingSlam<Filter>::predict_unicycle(const Eigen::Vector2d& odom
 }
 
 template <class Filter>
-void BasicRangeBearingSlam<Filter>::predict(const Eigen::Vector3d& new_pose, const Eigen::Matrix3d& F,
-                               const Eigen::Matrix3d& Q) {
+void BasicRangeBearingSlam<Filter>::predict(const Eigen::Vector3d& new_pose,
+                                            const Eigen::Matrix3d& F, const Eigen::Matrix3d& Q) {
   filter_.predict(new_pose, F, Q);
   wrap_heading();
 }
 
 template <class Filter>
-Eigen::Matrix2d BasicRangeBearingSlam<Filter>::noise_for(const Eigen::Vector2d& range_bearing) const {
+Eigen::Matrix2d BasicRangeBearingSlam<Filter>::noise_for(
+    const Eigen::Vector2d& range_bearing) const {
   if (config_.measurement_noise) return config_.measurement_noise(range_bearing);
   return Eigen::Vector2d(config_.sigma_range * config_.sigma_range,
                          config_.sigma_bearing * config_.sigma_bearing)
@@ -105,7 +108,8 @@ LinearizedObservation BasicRangeBearingSlam<Filter>::linearize(
 }
 
 template <class Filter>
-void BasicRangeBearingSlam<Filter>::initialize_landmark(LandmarkId id, const Eigen::Vector2d& range_bearing) {
+void BasicRangeBearingSlam<Filter>::initialize_landmark(LandmarkId id,
+                                                        const Eigen::Vector2d& range_bearing) {
   Eigen::Matrix<double, 2, 3> G_pose;
   Eigen::Matrix2d G_z;
   const Eigen::Vector2d position =
@@ -114,8 +118,9 @@ void BasicRangeBearingSlam<Filter>::initialize_landmark(LandmarkId id, const Eig
 }
 
 template <class Filter>
-bool BasicRangeBearingSlam<Filter>::consider_new_landmark(LandmarkId id, const Eigen::Vector2d& range_bearing,
-                                             double gate) {
+bool BasicRangeBearingSlam<Filter>::consider_new_landmark(LandmarkId id,
+                                                          const Eigen::Vector2d& range_bearing,
+                                                          double gate) {
   if (config_.confirmations_to_initialize <= 1) {
     initialize_landmark(id, range_bearing);
     return true;
@@ -148,8 +153,9 @@ bool BasicRangeBearingSlam<Filter>::consider_new_landmark(LandmarkId id, const E
 }
 
 template <class Filter>
-bool BasicRangeBearingSlam<Filter>::note_rejection(LandmarkId id, const Eigen::Vector2d& range_bearing,
-                                      double gate) {
+bool BasicRangeBearingSlam<Filter>::note_rejection(LandmarkId id,
+                                                   const Eigen::Vector2d& range_bearing,
+                                                   double gate) {
   if (config_.max_consecutive_rejections <= 0) return false;
   if (++consecutive_rejections_[id] < config_.max_consecutive_rejections) return false;
   consecutive_rejections_.erase(id);
@@ -159,7 +165,8 @@ bool BasicRangeBearingSlam<Filter>::note_rejection(LandmarkId id, const Eigen::V
 }
 
 template <class Filter>
-ScanStatistics BasicRangeBearingSlam<Filter>::observe_known(const std::vector<RangeBearingReading>& readings) {
+ScanStatistics BasicRangeBearingSlam<Filter>::observe_known(
+    const std::vector<RangeBearingReading>& readings) {
   ScanStatistics stats;
   const double gate = association::chi_square_gate(config_.gate_probability, 2);
   std::vector<LinearizedObservation> batch;
@@ -211,7 +218,8 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_known(const std::vector<Ra
 
 template <class Filter>
 void BasicRangeBearingSlam<Filter>::place_reading(const Eigen::Vector2d& range_bearing,
-                                     Eigen::Vector2d& position, Eigen::Matrix2d& covariance) const {
+                                                  Eigen::Vector2d& position,
+                                                  Eigen::Matrix2d& covariance) const {
   Eigen::Matrix<double, 2, 3> G_pose;
   Eigen::Matrix2d G_z;
   position = config_.sensor.inverse(filter_.platform_mean(), range_bearing, &G_pose, &G_z);
@@ -226,8 +234,8 @@ LandmarkId BasicRangeBearingSlam<Filter>::allocate_id() {
 }
 
 template <class Filter>
-ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(const std::vector<Eigen::Vector2d>& readings,
-                                                 AssociationMethod method) {
+ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
+    const std::vector<Eigen::Vector2d>& readings, AssociationMethod method) {
   ++scan_;
   const double start = thread_seconds();
   ScanStatistics stats;
@@ -457,9 +465,9 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(const std::vector<
 }
 
 template <class Filter>
-void BasicRangeBearingSlam<Filter>::handle_new_readings(const std::vector<Eigen::Vector2d>& readings,
-                                           const std::vector<std::size_t>& fresh, double gate,
-                                           ScanStatistics& stats) {
+void BasicRangeBearingSlam<Filter>::handle_new_readings(
+    const std::vector<Eigen::Vector2d>& readings, const std::vector<std::size_t>& fresh,
+    double gate, ScanStatistics& stats) {
   // Tentatives too old to be confirmed go first.
   std::erase_if(tentatives_, [&](const TentativeLandmark& t) {
     return scan_ - t.first_scan >= config_.tentative_window;

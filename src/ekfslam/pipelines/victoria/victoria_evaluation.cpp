@@ -44,8 +44,8 @@ GpsEvaluation evaluate_against_gps(const std::vector<double>& times,
   result.jump = flag_gps_jumps(times, gps, options);
   for (const char j : result.jump) result.jumps += j ? 1 : 0;
   const std::vector<char> none(gps.size(), 0);
-  result.alignment = align_points(lift(estimate, result.jump), lift(gps, result.jump),
-                                  AlignmentMode::kSE2);
+  result.alignment =
+      align_points(lift(estimate, result.jump), lift(gps, result.jump), AlignmentMode::kSE2);
   const Alignment all = align_points(lift(estimate, none), lift(gps, none), AlignmentMode::kSE2);
   std::vector<double> kept, every;
   for (std::size_t k = 0; k < gps.size(); ++k) {

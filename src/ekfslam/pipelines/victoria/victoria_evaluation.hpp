@@ -31,12 +31,12 @@ std::vector<char> flag_gps_jumps(const std::vector<double>& times,
                                  const GpsJumpOptions& options = {});
 
 struct GpsEvaluation {
-  std::vector<char> jump;        ///< per fix: flagged as a gross jump
+  std::vector<char> jump;  ///< per fix: flagged as a gross jump
   std::size_t jumps = 0;
-  Alignment alignment;           ///< SE(2), estimate -> GPS, fitted on the kept fixes
-  std::vector<double> errors;    ///< per fix (every fix), after `alignment`
-  ErrorStatistics kept;          ///< over the fixes not flagged: the headline figure
-  ErrorStatistics all;           ///< over every fix, with the alignment fitted on every fix
+  Alignment alignment;         ///< SE(2), estimate -> GPS, fitted on the kept fixes
+  std::vector<double> errors;  ///< per fix (every fix), after `alignment`
+  ErrorStatistics kept;        ///< over the fixes not flagged: the headline figure
+  ErrorStatistics all;         ///< over every fix, with the alignment fitted on every fix
 };
 
 /// `estimate[k]` is the filter's position at GPS fix k. Needs 3 fixes or more.

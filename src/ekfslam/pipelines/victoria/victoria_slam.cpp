@@ -58,7 +58,8 @@ VictoriaSlamResult run(const VictoriaParkData& data, const VictoriaSlamOptions& 
   Clock::duration predict_time{}, observe_time{};
   std::vector<Eigen::Vector2d> readings;
   std::size_t next_progress = 0;
-  for (std::size_t i = 0; i < events.size(); ++i) {
+  bool done = false;
+  for (std::size_t i = 0; i < events.size() && !done; ++i) {
     const VictoriaEvent& event = events[i];
     const double dt = event.time - last_time;
     last_time = event.time;
@@ -100,12 +101,16 @@ VictoriaSlamResult run(const VictoriaParkData& data, const VictoriaSlamOptions& 
         result.times.push_back(event.time);
         result.poses.push_back(slam.pose());
         result.dead_reckoning.push_back(dead_reckoning);
+        if (options.max_scans > 0 && static_cast<std::size_t>(result.scans) >= options.max_scans) {
+          done = true;
+        }
         break;
       }
       case VictoriaEvent::Kind::kGps:
         result.gps_times.push_back(event.time);
         result.gps_positions.push_back(event.gps);
         result.estimate_at_gps.push_back(slam.pose().template head<2>());
+        result.dead_reckoning_at_gps.push_back(dead_reckoning.head<2>());
         break;
     }
     if (options.progress && i >= next_progress) {
@@ -116,7 +121,10 @@ VictoriaSlamResult run(const VictoriaParkData& data, const VictoriaSlamOptions& 
   for (const auto& slot : slam.filter().landmarks()) {
     result.landmark_ids.push_back(slot.id);
     result.landmark_means.push_back(slam.filter().landmark_mean(slot.id));
-    result.landmark_covariances.push_back(slam.filter().landmark_covariance(slot.id));
+    // covariance_block assembles the block from the lower triangle, the part EkfSlam
+    // keeps up to date (its landmark_covariance returns the stored block as is).
+    result.landmark_covariances.push_back(
+        slam.filter().covariance_block(slot.offset, slot.offset, slot.dim, slot.dim));
   }
   result.filter_seconds = std::chrono::duration<double>(Clock::now() - start).count();
   result.filter_cpu_seconds = thread_cpu_seconds() - cpu_start;

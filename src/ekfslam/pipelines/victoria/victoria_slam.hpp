@@ -34,34 +34,40 @@ struct VictoriaSlamOptions {
   std::size_t max_active_landmarks = 40;
   std::size_t keep_recent_landmarks = 20;
   // Control noise of the dead reckoning, per reading held over its 25 ms.
-  double sigma_speed = 0.5;       ///< m/s
-  double sigma_steering = 0.05;   ///< rad
+  double sigma_speed = 0.5;      ///< m/s
+  double sigma_steering = 0.02;  ///< rad (docs/victoria_park.md: why)
   // Tree detections.
-  double sigma_range = 0.5;       ///< m
-  double sigma_bearing = 0.02;    ///< rad
+  double sigma_range = 0.5;     ///< m
+  double sigma_bearing = 0.02;  ///< rad
   /// Added to every body-frame bearing. The tree file's extractor (dataProcess.m of
   /// ningwak/EL2320_project) puts a tree at ray index alphaStart + alpha/2 for a
   /// segment of alpha rays starting at alphaStart, half a ray (0.25 degrees) past the
   /// segment's centre alphaStart + (alpha - 1)/2; this takes it back.
   double bearing_correction = -0.25 * std::numbers::pi / 180.0;  ///< rad
-  double max_range = 30.0;        ///< m: farther detections are discarded (noisy, often walls)
-  double min_radius = 0.0;        ///< m
-  double max_radius = 1.0;        ///< m: larger "trunks" are walls or long segments
+  /// m: farther detections are discarded. Beyond 20 m a trunk spans one or two 0.5-degree
+  /// rays, so the extractor's radius, range (last ray + radius) and bearing are coarse.
+  double max_range = 20.0;
+  double min_radius = 0.0;  ///< m
+  double max_radius = 1.0;  ///< m: larger "trunks" are walls or long segments
   double gate_probability = 0.999;
   int confirmations_to_initialize = 2;
   /// One batched update per scan (fewer, larger rank updates) instead of one per tree.
   bool batch_update = false;
+  /// Stop after this many laser scans (0 = the whole data set): a prefix of the run,
+  /// GPS fixes included only up to the last scan.
+  std::size_t max_scans = 0;
   /// Called every ~5 % of the events with the fraction done.
   std::function<void(double)> progress;
 };
 
 struct VictoriaSlamResult {
-  std::vector<double> times;                  ///< one pose per laser scan
+  std::vector<double> times;  ///< one pose per laser scan
   std::vector<Eigen::Vector3d> poses;
   std::vector<double> gps_times;
   std::vector<Eigen::Vector2d> gps_positions;
-  std::vector<Eigen::Vector2d> estimate_at_gps;  ///< filter position at each GPS fix
-  std::vector<Eigen::Vector3d> dead_reckoning;   ///< at `times`
+  std::vector<Eigen::Vector2d> estimate_at_gps;        ///< filter position at each GPS fix
+  std::vector<Eigen::Vector2d> dead_reckoning_at_gps;  ///< the same for dead reckoning
+  std::vector<Eigen::Vector3d> dead_reckoning;         ///< at `times`
   std::vector<LandmarkId> landmark_ids;
   std::vector<Eigen::Vector2d> landmark_means;
   std::vector<Eigen::Matrix2d> landmark_covariances;
@@ -70,7 +76,7 @@ struct VictoriaSlamResult {
   /// Sum of the fused readings' normalised innovation squared (2 dof each): a
   /// consistent filter averages 2 per update.
   double nis_sum = 0.0;
-  double filter_seconds = 0.0;  ///< wall time of the filter loop (reading the files excluded)
+  double filter_seconds = 0.0;      ///< wall time of the filter loop (reading the files excluded)
   double filter_cpu_seconds = 0.0;  ///< CPU time of the same loop (this thread)
   /// Wall time per phase of the loop (they add up to filter_seconds, up to the clock reads).
   double predict_seconds = 0.0;
@@ -82,6 +88,7 @@ struct VictoriaSlamResult {
 
 /// Runs SLAM over the whole data set. The filter starts at the origin with heading 0;
 /// evaluation aligns the estimate to GPS (SE(2)).
-VictoriaSlamResult run_victoria_slam(const VictoriaParkData& data, const VictoriaSlamOptions& options);
+VictoriaSlamResult run_victoria_slam(const VictoriaParkData& data,
+                                     const VictoriaSlamOptions& options);
 
 }  // namespace ekfslam::pipelines
