@@ -33,8 +33,34 @@ constexpr double kMinEigenToGreyPerPixelSquared = 255.0 * 255.0 / 4.0;
 cv::Mat harris_response(const cv::Mat& gray, const HarrisParams& params) {
   require_gray8(gray, "harris_response");
   cv::Mat response;
-  cv::cornerHarris(gray, response, params.block_size, params.aperture, params.k,
-                   cv::BORDER_REFLECT_101);
+  if (!(params.integration_sigma > 0.0)) {
+    cv::cornerHarris(gray, response, params.block_size, params.aperture, params.k,
+                     cv::BORDER_REFLECT_101);
+    return response;
+  }
+  // Gaussian integration window: a single peak per corner (a box window gives a
+  // plateau as wide as the box, where noise picks the maximum).
+  cv::Mat dx, dy;
+  const double scale = 1.0 / (8.0 * 255.0);  // Sobel 3x3 gain 8, grey levels in [0, 1]
+  cv::Sobel(gray, dx, CV_32F, 1, 0, params.aperture, scale, 0.0, cv::BORDER_REFLECT_101);
+  cv::Sobel(gray, dy, CV_32F, 0, 1, params.aperture, scale, 0.0, cv::BORDER_REFLECT_101);
+  cv::Mat xx = dx.mul(dx), xy = dx.mul(dy), yy = dy.mul(dy);
+  const cv::Size automatic(0, 0);
+  cv::GaussianBlur(xx, xx, automatic, params.integration_sigma, 0.0, cv::BORDER_REFLECT_101);
+  cv::GaussianBlur(xy, xy, automatic, params.integration_sigma, 0.0, cv::BORDER_REFLECT_101);
+  cv::GaussianBlur(yy, yy, automatic, params.integration_sigma, 0.0, cv::BORDER_REFLECT_101);
+  response.create(gray.size(), CV_32F);
+  const auto k = static_cast<float>(params.k);
+  for (int y = 0; y < gray.rows; ++y) {
+    const float* a = xx.ptr<float>(y);
+    const float* b = xy.ptr<float>(y);
+    const float* c = yy.ptr<float>(y);
+    float* r = response.ptr<float>(y);
+    for (int x = 0; x < gray.cols; ++x) {
+      const float trace = a[x] + c[x];
+      r[x] = a[x] * c[x] - b[x] * b[x] - k * trace * trace;
+    }
+  }
   return response;
 }
 

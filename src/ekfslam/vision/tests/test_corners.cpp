@@ -133,6 +133,25 @@ TEST(LocallyMaximal, KeepsCornersInADarkenedRegionWherePercentThresholdLosesThem
   EXPECT_LT(pt_after, 0.1 * pt_before);
 }
 
+TEST(Harris, GaussianWindowGivesOnePeakAtTheCorner) {
+  // A right-angle corner at (39.5, 39.5) (the bright quadrant starts at 40): one
+  // Locally Maximal corner, displaced into the corner's inside by about the window's
+  // sigma as Harris maxima are (measured 1.5 px at sigma 2).
+  cv::Mat image(80, 80, CV_8U, cv::Scalar(100));
+  image(cv::Rect(40, 40, 40, 40)).setTo(cv::Scalar(160));
+  HarrisParams gaussian;
+  gaussian.integration_sigma = 2.0;
+  const std::vector<Corner> corners = detect_locally_maximal(image, 4, gaussian);
+  ASSERT_EQ(corners.size(), 1u);
+  EXPECT_NEAR(corners[0].x, 39.5F, 2.0F);
+  EXPECT_NEAR(corners[0].y, 39.5F, 2.0F);
+  // Fewer corners than the 3x3 box on a real frame (measured ~950 against ~1 500).
+  const cv::Mat frame =
+      read_gray_image(shared_datasets_dir() / "swing_sample" / "image_1" / "000100.png");
+  EXPECT_LT(detect_locally_maximal(frame, 4, gaussian).size(),
+            detect_locally_maximal(frame).size() * 4 / 5);
+}
+
 TEST(LocallyMaximal, LargerWindowGivesFewerCorners) {
   const cv::Mat frame =
       read_gray_image(shared_datasets_dir() / "swing_sample" / "image_1" / "000000.png");

@@ -179,13 +179,13 @@ TEST(SparseStereo, TsukubaAtLocallyMaximalCornersBeatsSgbm) {
       tsukuba.name, read_gray_image(tsukuba.left), read_gray_image(tsukuba.right),
       read_disparity_ground_truth(tsukuba.ground_truth, tsukuba.ground_truth_scale),
       tsukuba.max_disparity);
-  EXPECT_GT(report.cross_validated, 350u);  // measured 398 of 566 corners with GT
-  // The target is 95 % within 1 px; measured 92.2 %. Most misses (27 of 45 at
-  // the paper's 0.7 score) are corners on occluding contours whose 5x5 patch straddles
-  // two depths and follows the foreground while the ground truth at the pixel is the
-  // background (see docs/stereo_front_end.md). Bound: the measured figure less 1.5
-  // points (about 6 of ~400 matches), and better than SGBM at the same pixels.
-  EXPECT_GE(report.ours.share_within_1px, 0.905);
+  EXPECT_GT(report.cross_validated, 350u);  // measured 392 of 529 corners with GT
+  // The target is 95 % within 1 px; measured 92.9 % (364 of 392). Most misses
+  // are corners on occluding contours, whose 5x5 patch straddles two depths and
+  // follows the foreground while the ground truth at the pixel is the background
+  // (docs/stereo_front_end.md). Bound: the measured figure less 2 points (8 of ~390
+  // matches), and better than SGBM at the same pixels.
+  EXPECT_GE(report.ours.share_within_1px, 0.91);
   EXPECT_GT(report.ours.share_within_1px, report.sgbm_at_ours.share_within_1px);
 }
 
