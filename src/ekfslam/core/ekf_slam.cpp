@@ -126,7 +126,8 @@ VectorXd EkfSlam::landmark_mean(LandmarkId id) const {
 
 MatrixXd EkfSlam::landmark_covariance(LandmarkId id) const {
   const auto& slot = landmark(id);
-  return cov_storage_.block(slot.offset, slot.offset, slot.dim, slot.dim);
+  // Only the lower triangle is kept current: mirror it.
+  return covariance_block(slot.offset, slot.offset, slot.dim, slot.dim);
 }
 
 void EkfSlam::predict(const VectorXd& new_platform_mean, const MatrixXd& F, const MatrixXd& Q) {

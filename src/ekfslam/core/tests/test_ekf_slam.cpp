@@ -164,6 +164,22 @@ INSTANTIATE_TEST_SUITE_P(StandardAndJoseph, UpdateForms,
                                            CovarianceUpdateForm::kJoseph),
                          update_form_name);
 
+TEST(EkfSlam, BlockReadsAreSymmetricAfterUpdates) {
+  // Only the lower triangle of the storage is kept current; every block read must
+  // mirror it (a landmark block read straight from storage once returned a stale
+  // upper off-diagonal entry after the first update).
+  std::mt19937 rng(11);
+  EkfSlam filter = make_filter(4, 2, rng);
+  for (int k = 0; k < 3; ++k) filter.update(random_observation(filter, 101 + k, rng));
+  const MatrixXd P = filter.covariance();
+  for (const auto& slot : filter.landmarks()) {
+    const MatrixXd block = filter.landmark_covariance(slot.id);
+    EXPECT_EQ((block - block.transpose()).norm(), 0.0);
+    EXPECT_LT((block - P.block(slot.offset, slot.offset, slot.dim, slot.dim)).norm(), 1e-14);
+  }
+  EXPECT_LT((filter.platform_covariance() - P.topLeftCorner(3, 3)).norm(), 1e-14);
+}
+
 TEST(EkfSlam, BatchUpdateEqualsSequentialForLinearModels) {
   // For a linear model z = H x + v, one batch update and the same updates in sequence
   // (each innovation recomputed at the then-current mean) give the same posterior.
