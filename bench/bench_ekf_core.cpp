@@ -18,6 +18,7 @@
 #include "ekfslam/core/ekf_slam.hpp"
 #include "ekfslam/models/range_bearing_2d.hpp"
 #include "ekfslam/models/unicycle.hpp"
+#include "timing_reporter.hpp"
 
 namespace {
 
@@ -108,30 +109,11 @@ BENCHMARK(BM_DenseUpdate)->Arg(10)->Arg(100)->Arg(1000)->Unit(benchmark::kMicros
     ->MinTime(2.0);
 
 // Collects per-benchmark times so the ratios come from this very run.
-class RatioReporter : public benchmark::ConsoleReporter {
+class RatioReporter : public ekfslam::bench::TimingReporter {
  public:
-  void ReportRuns(const std::vector<Run>& runs) override {
-    ConsoleReporter::ReportRuns(runs);
-    for (const auto& run : runs) {
-      // With --benchmark_repetitions the median is the figure; otherwise the one run.
-      const bool median = run.run_type == Run::RT_Aggregate && run.aggregate_name == "median";
-      if (!(median || run.run_type == Run::RT_Iteration)) continue;
-      const std::string key = run.run_name.function_name + "/" + run.run_name.args;
-      // CPU time: the code is single-threaded, and CPU time is robust to a busy machine.
-      times_[key] = run.GetAdjustedCPUTime();  // in the run's time unit (us)
-      const auto it = run.counters.find("n");
-      if (it != run.counters.end()) sizes_[key] = it->second.value;
-    }
-  }
   void print_ratios() const {
-    auto get = [&](const std::string& name) {
-      const auto it = times_.find(name);
-      return it == times_.end() ? std::nan("") : it->second;
-    };
-    auto size = [&](const std::string& name) {
-      const auto it = sizes_.find(name);
-      return it == sizes_.end() ? std::nan("") : it->second;
-    };
+    const auto get = [&](const std::string& name) { return cpu_time(name); };  // us
+    const auto size = [&](const std::string& name) { return counter(name, "n"); };
     std::printf("\n== ratios from this run (CPU time) ==\n");
     for (int N : {10, 100, 1000}) {
       const std::string arg = fmt::format("/{}", N);
@@ -149,9 +131,6 @@ class RatioReporter : public benchmark::ConsoleReporter {
     std::printf("sparse update at N=1000: %.3f ms CPU time (target < 2 ms)\n",
                 get("BM_SparseUpdate/1000") / 1000.0);
   }
-
- private:
-  std::map<std::string, double> times_, sizes_;
 };
 
 }  // namespace

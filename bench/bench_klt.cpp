@@ -28,6 +28,7 @@
 #include "ekfslam/vision/descriptors.hpp"
 #include "ekfslam/vision/evaluation/klt_accuracy.hpp"
 #include "ekfslam/vision/klt.hpp"
+#include "timing_reporter.hpp"
 
 namespace {
 
@@ -141,21 +142,10 @@ BENCHMARK(BM_SiftDescriptorsOpenCv)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_MatchRatioTest)->Unit(benchmark::kMillisecond);
 
 // Collects per-benchmark CPU times so the ratios come from this very run.
-class RatioReporter : public benchmark::ConsoleReporter {
+class RatioReporter : public ekfslam::bench::TimingReporter {
  public:
-  void ReportRuns(const std::vector<Run>& runs) override {
-    ConsoleReporter::ReportRuns(runs);
-    for (const auto& run : runs) {
-      const bool median = run.run_type == Run::RT_Aggregate && run.aggregate_name == "median";
-      if (!(median || run.run_type == Run::RT_Iteration)) continue;
-      times_[run.run_name.function_name] = run.GetAdjustedCPUTime();  // ms
-    }
-  }
   void print_ratios() const {
-    const auto get = [&](const std::string& name) {
-      const auto it = times_.find(name);
-      return it == times_.end() ? std::nan("") : it->second;
-    };
+    const auto get = [&](const std::string& name) { return cpu_time(name); };  // ms
     std::printf("\n== ratios from this run (CPU time, %zu points, 512x384) ==\n",
                 scene().points.size());
     std::printf("affine KLT / OpenCV pyrLK        : %6.2f x\n",
@@ -166,9 +156,6 @@ class RatioReporter : public benchmark::ConsoleReporter {
                 get("BM_SiftDescriptorsOurs") / get("BM_SiftDescriptorsOpenCv"),
                 get("BM_SiftDescriptorsOurs"));
   }
-
- private:
-  std::map<std::string, double> times_;
 };
 
 }  // namespace

@@ -24,6 +24,7 @@
 #include "ekfslam/vision/evaluation/stereo_datasets.hpp"
 #include "ekfslam/vision/evaluation/stereo_evaluation.hpp"
 #include "ekfslam/vision/stereo_matching.hpp"
+#include "timing_reporter.hpp"
 
 namespace {
 
@@ -209,21 +210,10 @@ BENCHMARK(BM_OpenCvGoodFeaturesToTrack)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_OpenCvStereoBM)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_OpenCvStereoSGBM)->Unit(benchmark::kMillisecond);
 
-class RatioReporter : public benchmark::ConsoleReporter {
+class RatioReporter : public ekfslam::bench::TimingReporter {
  public:
-  void ReportRuns(const std::vector<Run>& runs) override {
-    ConsoleReporter::ReportRuns(runs);
-    for (const auto& run : runs) {
-      const bool median = run.run_type == Run::RT_Aggregate && run.aggregate_name == "median";
-      if (!(median || run.run_type == Run::RT_Iteration)) continue;
-      times_[run.run_name.function_name] = run.GetAdjustedCPUTime();  // ms
-    }
-  }
   void print_ratios() const {
-    const auto get = [&](const std::string& name) {
-      const auto it = times_.find(name);
-      return it == times_.end() ? std::nan("") : it->second;
-    };
+    const auto get = [&](const std::string& name) { return cpu_time(name); };  // ms
     std::printf("\n== from this run (CPU time, one core) ==\n");
     std::printf("front end (corners + stereo + 3D + SIFT descriptors): %.3f ms (target <= 8 ms)\n",
                 get("BM_FrontEnd"));
@@ -246,9 +236,6 @@ class RatioReporter : public benchmark::ConsoleReporter {
         "front end / (goodFeaturesToTrack + StereoBM):                  %.2f\n",
         get("BM_FrontEnd") / (get("BM_OpenCvGoodFeaturesToTrack") + get("BM_OpenCvStereoBM")));
   }
-
- private:
-  std::map<std::string, double> times_;
 };
 
 }  // namespace
