@@ -324,7 +324,8 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
   options.max_candidates_per_reading = config_.max_candidates_per_reading;
   if (std::isfinite(config_.association_radius)) {
     const double r2 = config_.association_radius * config_.association_radius;
-    options.pair_filter = [&](std::size_t i, LandmarkId id) {
+    // r2 by value: the filter runs after this block has ended.
+    options.pair_filter = [&, r2](std::size_t i, LandmarkId id) {
       return (marginal_mean.segment<2>(marginal_column.at(id)) - placed[i]).squaredNorm() <= r2;
     };
   }
