@@ -12,5 +12,6 @@ void register_mrclam_command(CLI::App& app);
 void register_victoria_command(CLI::App& app);
 void register_stereo_eval_command(CLI::App& app);
 void register_swing_command(CLI::App& app);
+void register_koala_command(CLI::App& app);
 
 }  // namespace ekfslam::app
