@@ -15,6 +15,7 @@ int main(int argc, char** argv) {
   ekfslam::app::register_stereo_eval_command(app);
   ekfslam::app::register_swing_command(app);
   ekfslam::app::register_koala_command(app);
+  ekfslam::app::register_render_swing_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
