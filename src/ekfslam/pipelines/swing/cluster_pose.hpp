@@ -25,6 +25,11 @@
 // it is scaled by the residual variance factor chi2 / (3 n - 6) (the a-posteriori variance
 // of unit weight), which accounts for covariances that are too small or absent
 // (unweighted: it becomes sigma^2 (J^T J)^-1 with sigma^2 the residual variance).
+// Weighted, the factor is corrected for the truncation by the verification: inliers kept
+// below a Mahalanobis residual c have E[r^2 | r < c] = 3 P(chi2_5 < c^2) / P(chi2_3 < c^2)
+// (~0.93 x 3 for c ~ 3.1), so the raw factor would be ~7 % small (Monte-Carlo NEES 6.66
+// instead of 6). A factor above max_variance_factor (residuals far beyond the stated point
+// noise: a fit to mostly wrong matches) makes the pose invalid.
 //
 // The result is in the convention of models::relative_point_observe: a cluster whose
 // frame coincides with the camera frame that created it has ^lP = ^cP at creation, and
@@ -45,27 +50,31 @@ struct ClusterPointMatch {
 };
 
 struct ClusterPoseOptions {
-  int min_matches = 16;           ///< paper: pose only with >= 16 matches (before and after)
-  double outlier_factor = 2.0;    ///< discard residual > factor * mean inlier residual
+  int min_matches = 16;         ///< paper: pose only with >= 16 matches (before and after)
+  double outlier_factor = 2.0;  ///< discard residual > factor * mean inlier residual
   int max_iterations = 50;
   double residual_change_tolerance = 0.01;  ///< relative change of the mean residual: settled
-  bool weighted = true;           ///< weight by (camera_covariance + floor^2 I)^-1
-  double weight_floor_m = 0.002;  ///< isotropic floor s added to each covariance (metres)
+  bool weighted = true;                     ///< weight by (camera_covariance + floor^2 I)^-1
+  double weight_floor_m = 0.002;            ///< isotropic floor s added to each covariance (metres)
   /// Scale the covariance by the residual variance factor chi2 / (3 n - 6). Default true:
   /// real stereo covariances are approximate; false when they are exact (Monte-Carlo).
   bool scale_by_residual = true;
   /// Residual (metres) under which no match is discarded whatever the mean: guards a
   /// noise-free fit (mean ~ 0) from rejecting inliers on rounding noise.
   double min_rejection_residual_m = 1e-9;
+  /// Weighted only: invalid (kInconsistentResiduals) when chi2 / (3 n - 6) exceeds this,
+  /// i.e. the rms Mahalanobis residual is > sqrt(factor) x the stated noise. 0 disables.
+  double max_variance_factor = 100.0;
 };
 
 /// Why a pose is invalid (kNone when valid).
 enum class ClusterPoseFailure {
   kNone,
-  kTooFewMatches,       ///< fewer than min_matches finite matches in the input
-  kTooFewInliers,       ///< geometric verification left fewer than min_matches
-  kDegenerateGeometry,  ///< cluster points (nearly) collinear or coincident: rotation unfixed
-  kNoConvergence,       ///< max_iterations reached without settling
+  kTooFewMatches,          ///< fewer than min_matches finite matches in the input
+  kTooFewInliers,          ///< geometric verification left fewer than min_matches
+  kDegenerateGeometry,     ///< cluster points (nearly) collinear or coincident: rotation unfixed
+  kNoConvergence,          ///< max_iterations reached without settling
+  kInconsistentResiduals,  ///< residuals far beyond the point covariances (max_variance_factor)
 };
 
 /// Human-readable name of a failure, e.g. for logs.
@@ -75,7 +84,7 @@ struct ClusterPose {
   bool valid = false;  ///< false: see failure
   ClusterPoseFailure failure = ClusterPoseFailure::kTooFewMatches;
   Eigen::Vector3d translation = Eigen::Vector3d::Zero();  ///< z: cluster origin, camera coords
-  Eigen::Vector3d rotation = Eigen::Vector3d::Zero();  ///< r: ^cP = exp(r) ^lP + z, |r| <= pi
+  Eigen::Vector3d rotation = Eigen::Vector3d::Zero();     ///< r: ^cP = exp(r) ^lP + z, |r| <= pi
   /// Covariance of [z; r] (6x6), see the header comment. Zero when not valid.
   Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
   std::vector<bool> inlier;  ///< per input match (false for non-finite matches)
@@ -91,12 +100,10 @@ struct ClusterPose {
 /// never inliers (they count as missing). Does not throw for bad data (result invalid with
 /// the failure); throws std::invalid_argument for invalid options (min_matches < 3,
 /// outlier_factor <= 1, max_iterations < 1) or a non-finite prediction.
-ClusterPose estimate_cluster_pose(const std::vector<ClusterPointMatch>& matches,
-                                  const ClusterPoseOptions& options = {},
-                                  const std::optional<Eigen::Vector3d>& initial_translation =
-                                      std::nullopt,
-                                  const std::optional<Eigen::Vector3d>& initial_rotation =
-                                      std::nullopt);
+ClusterPose estimate_cluster_pose(
+    const std::vector<ClusterPointMatch>& matches, const ClusterPoseOptions& options = {},
+    const std::optional<Eigen::Vector3d>& initial_translation = std::nullopt,
+    const std::optional<Eigen::Vector3d>& initial_rotation = std::nullopt);
 
 /// Closed-form least-squares rigid fit (Kabsch/Horn via SVD, reflection-corrected):
 /// rotation R and translation t minimising sum |camera_k - R cluster_k - t|^2 over the

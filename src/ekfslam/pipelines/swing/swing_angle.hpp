@@ -22,8 +22,8 @@
 namespace ekfslam::pipelines::swing {
 
 struct SwingAngle {
-  double angle_rad = 0.0;  ///< in (-pi, pi]
-  double std_rad = 0.0;    ///< from the input covariance; 0 without; +inf when degenerate
+  double angle_rad = 0.0;   ///< in (-pi, pi]
+  double std_rad = 0.0;     ///< from the input covariance; 0 without; +inf when degenerate
   bool degenerate = false;  ///< camera or reference (numerically) on the axis
 };
 

@@ -38,9 +38,9 @@ struct SwingAxisFit {
   Eigen::Vector3d direction = Eigen::Vector3d::UnitZ();
   double inclination = 0.0;  ///< of direction, models::swing_axis_angles
   double azimuth = 0.0;
-  double radius = 0.0;        ///< camera (o_0) distance from the axis
-  double span_rad = 0.0;      ///< largest angle between tracked poses about the axis
-  double rms_residual_m = 0.0;  ///< rms of |o_i - o_r - R_i (o_0 - o_r)| over the poses
+  double radius = 0.0;                     ///< camera (o_0) distance from the axis
+  double span_rad = 0.0;                   ///< largest angle between tracked poses about the axis
+  double rms_residual_m = 0.0;             ///< rms of |o_i - o_r - R_i (o_0 - o_r)| over the poses
   double rms_rotation_residual_rad = 0.0;  ///< rms angle of (exp(alpha_i a))^T C_i C_0^T
   std::vector<double> swing_angles_rad;    ///< alpha_i of every pose (alpha_0 = 0)
   /// Covariance of (centre x, y, z, inclination, azimuth), for the filter's P0.

@@ -12,7 +12,7 @@
 namespace ekfslam::pipelines::swing {
 
 struct SwingErrorSummary {
-  int frames = 0;  ///< frames evaluated (present in both estimate and truth)
+  int frames = 0;          ///< frames evaluated (present in both estimate and truth)
   int missing_frames = 0;  ///< truth frames with no estimate
   /// First truth frame whose |cumulative swing| >= 360 deg (-1 if never); frames before it
   /// count as "before", it and later ones as "after".
