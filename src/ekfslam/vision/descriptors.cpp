@@ -9,6 +9,10 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace ekfslam::vision {
 namespace {
 
@@ -21,6 +25,17 @@ constexpr float kMagnitudeClip = 0.2f;
 constexpr int kOrientationHistogramBins = 36;
 constexpr float kOrientationSigmaPerSigma = 1.5f;
 constexpr float kOrientationRadiusPerSigma = 3.0f * kOrientationSigmaPerSigma;
+
+// The histogram cell index of each sample of a row and its eight trilinear weights,
+// as four (lower, upper orientation bin) pairs for the four spatial cells.
+struct SampleRow {
+  std::vector<float> weights;  // 8 per sample
+  std::vector<int> index;
+  void resize(std::size_t length) {
+    weights.resize(8 * length);
+    index.resize(length);
+  }
+};
 
 }  // namespace
 
@@ -39,9 +54,15 @@ SiftDescriptorExtractor::SiftDescriptorExtractor(const SiftDescriptorOptions& op
   // Weights depend on the distance from the centre only: tabulate by i^2 + j^2.
   // Descriptor: Gaussian of sigma = d/2 cells; orientation: of sigma = 1.5 scale.
   const float descriptor_exp_scale = -1.0f / (kCells * kCells * 0.5f * cell_width * cell_width);
-  descriptor_weight_.resize(2 * descriptor_radius_ * descriptor_radius_ + 1);
-  for (std::size_t r2 = 0; r2 < descriptor_weight_.size(); ++r2) {
-    descriptor_weight_[r2] = std::exp(static_cast<float>(r2) * descriptor_exp_scale);
+  // Descriptor weights as a (2R+1)^2 table, contiguous along rows for the sample loop.
+  const int descriptor_side = 2 * descriptor_radius_ + 1;
+  descriptor_weight_.resize(static_cast<std::size_t>(descriptor_side * descriptor_side));
+  for (int i = -descriptor_radius_; i <= descriptor_radius_; ++i) {
+    for (int j = -descriptor_radius_; j <= descriptor_radius_; ++j) {
+      descriptor_weight_[static_cast<std::size_t>((i + descriptor_radius_) * descriptor_side + j +
+                                                  descriptor_radius_)] =
+          std::exp(static_cast<float>(i * i + j * j) * descriptor_exp_scale);
+    }
   }
   const float orientation_sigma = kOrientationSigmaPerSigma * sigma;
   const float orientation_exp_scale = -1.0f / (2.0f * orientation_sigma * orientation_sigma);
@@ -144,6 +165,12 @@ void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out
   const int i_end = std::min(radius, magnitude_.rows - 2 - y);
   const int j_begin = std::max(-radius, 1 - x);
   const int j_end = std::min(radius, magnitude_.cols - 2 - x);
+  // Per-sample bins and weights of one row of the support (at most 2 radius + 1).
+  thread_local SampleRow sample_row;
+  sample_row.resize(static_cast<std::size_t>(2 * radius + 1));
+  // Plain pointers: the loops below must not go through the thread_local's guard.
+  float* const sample_weights = sample_row.weights.data();
+  int* const sample_index = sample_row.index.data();
   for (int i = i_begin; i <= i_end; ++i) {
     const float* magnitude_row = magnitude_.ptr<float>(y + i) + x;
     const float* angle_row = angle_deg_.ptr<float>(y + i) + x;
@@ -170,49 +197,132 @@ void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out
     };
     clip(rbin_0, sin_t);
     clip(cbin_0, cos_t);
-    for (int j = first; j <= last; ++j) {
+    if (last < first) continue;
+    // Two passes over the row: the first computes every sample's cell and its eight
+    // trilinear weights without branches (four samples at a time with SSE2), the
+    // second only adds them into the histograms, two orientation bins per add.
+    const int count = last - first + 1;
+    const float* weight_row = descriptor_weight_.data() + (i + radius) * (2 * radius + 1) + radius;
+    int k = 0;
+#if defined(__SSE2__)
+    {
+      const __m128 minus_one = _mm_set1_ps(-1.0f);
+      const __m128 cells = _mm_set1_ps(static_cast<float>(d));
+      const __m128 one = _mm_set1_ps(1.0f);
+      const __m128i last_cell = _mm_set1_epi32(d);
+      const __m128i one_i = _mm_set1_epi32(1);
+      const __m128i bin_mask = _mm_set1_epi32(n - 1);
+      const __m128 turn = _mm_set1_ps(static_cast<float>(n));
+      const __m128 v_orientation = _mm_set1_ps(orientation);
+      const __m128 v_bins_per_degree = _mm_set1_ps(bins_per_degree);
+      const __m128 v_sin = _mm_set1_ps(sin_t);
+      const __m128 v_cos = _mm_set1_ps(cos_t);
+      const __m128 v_rbin_0 = _mm_set1_ps(rbin_0);
+      const __m128 v_cbin_0 = _mm_set1_ps(cbin_0);
+      // min for 32-bit ints in SSE2 (pminsd is SSE4.1)
+      const auto min_epi32 = [](__m128i a, __m128i b) {
+        const __m128i a_greater = _mm_cmpgt_epi32(a, b);
+        return _mm_or_si128(_mm_and_si128(a_greater, b), _mm_andnot_si128(a_greater, a));
+      };
+      for (; k + 4 <= count; k += 4) {
+        const int j = first + k;
+        const __m128 fj = _mm_cvtepi32_ps(_mm_setr_epi32(j, j + 1, j + 2, j + 3));
+        __m128 rbin = _mm_add_ps(v_rbin_0, _mm_mul_ps(fj, v_sin));
+        __m128 cbin = _mm_add_ps(v_cbin_0, _mm_mul_ps(fj, v_cos));
+        const __m128 inside =
+            _mm_and_ps(_mm_and_ps(_mm_cmpgt_ps(rbin, minus_one), _mm_cmplt_ps(rbin, cells)),
+                       _mm_and_ps(_mm_cmpgt_ps(cbin, minus_one), _mm_cmplt_ps(cbin, cells)));
+        rbin = _mm_and_ps(rbin, inside);
+        cbin = _mm_and_ps(cbin, inside);
+        const __m128 magnitude = _mm_and_ps(
+            _mm_mul_ps(_mm_loadu_ps(magnitude_row + j), _mm_loadu_ps(weight_row + j)), inside);
+        __m128 obin = _mm_add_ps(
+            _mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(angle_row + j), v_orientation), v_bins_per_degree),
+            turn);
+        const __m128i r0 =
+            _mm_sub_epi32(min_epi32(_mm_cvttps_epi32(_mm_add_ps(rbin, one)), last_cell), one_i);
+        const __m128i c0 =
+            _mm_sub_epi32(min_epi32(_mm_cvttps_epi32(_mm_add_ps(cbin, one)), last_cell), one_i);
+        const __m128i o_turn = _mm_cvttps_epi32(obin);
+        rbin = _mm_sub_ps(rbin, _mm_cvtepi32_ps(r0));
+        cbin = _mm_sub_ps(cbin, _mm_cvtepi32_ps(c0));
+        obin = _mm_sub_ps(obin, _mm_cvtepi32_ps(o_turn));
+        const __m128i o0 = _mm_and_si128(o_turn, bin_mask);
+        // index = ((r0 + 1) (d + 2) + c0 + 1) (n + 2) + o0, with small constant factors
+        const __m128i cell = _mm_add_epi32(
+            _mm_add_epi32(_mm_mullo_epi16(_mm_add_epi32(r0, one_i), _mm_set1_epi32(d + 2)), c0),
+            one_i);
+        const __m128i index = _mm_add_epi32(_mm_mullo_epi16(cell, _mm_set1_epi32(n + 2)), o0);
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(sample_index + k), index);
+        const __m128 v_r1 = _mm_mul_ps(magnitude, rbin);
+        const __m128 v_r0 = _mm_sub_ps(magnitude, v_r1);
+        const __m128 v_rc11 = _mm_mul_ps(v_r1, cbin);
+        const __m128 v_rc10 = _mm_sub_ps(v_r1, v_rc11);
+        const __m128 v_rc01 = _mm_mul_ps(v_r0, cbin);
+        const __m128 v_rc00 = _mm_sub_ps(v_r0, v_rc01);
+        const __m128 spatial[4] = {v_rc00, v_rc01, v_rc10, v_rc11};
+        float* sample = sample_weights + 8 * k;
+        for (int q = 0; q < 4; ++q) {
+          const __m128 upper = _mm_mul_ps(spatial[q], obin);
+          const __m128 lower = _mm_sub_ps(spatial[q], upper);
+          const __m128 pairs_01 = _mm_unpacklo_ps(lower, upper);  // samples 0, 1
+          const __m128 pairs_23 = _mm_unpackhi_ps(lower, upper);  // samples 2, 3
+          _mm_storel_pi(reinterpret_cast<__m64*>(sample + 2 * q), pairs_01);
+          _mm_storeh_pi(reinterpret_cast<__m64*>(sample + 8 + 2 * q), pairs_01);
+          _mm_storel_pi(reinterpret_cast<__m64*>(sample + 16 + 2 * q), pairs_23);
+          _mm_storeh_pi(reinterpret_cast<__m64*>(sample + 24 + 2 * q), pairs_23);
+        }
+      }
+    }
+#endif
+    for (; k < count; ++k) {
+      const int j = first + k;
       const auto fj = static_cast<float>(j);
       float rbin = rbin_0 + fj * sin_t;
       float cbin = cbin_0 + fj * cos_t;
-      // Rounding at the interval ends: the padded histogram holds (-1, d) only.
-      if (!(rbin > -1.0f && rbin < d && cbin > -1.0f && cbin < d)) continue;
-      float obin = (angle_row[j] - orientation) * bins_per_degree;  // in (-n, n)
-      const float magnitude = magnitude_row[j] * descriptor_weight_[i * i + j * j];
-      // floor by truncation of positive values (std::floor is a call without SSE4.1).
-      // (rbin + 1 may round up to d + 1 just below d: clamp.)
-      const int r0 = std::min(static_cast<int>(rbin + 1.0f) - 1, d - 1);
-      const int c0 = std::min(static_cast<int>(cbin + 1.0f) - 1, d - 1);
-      int o0 = static_cast<int>(obin + static_cast<float>(n)) - n;
+      // Rounding at the interval ends: the padded histogram holds (-1, d) only; a
+      // sample outside gets weight 0.
+      const bool inside = rbin > -1.0f && rbin < d && cbin > -1.0f && cbin < d;
+      rbin = inside ? rbin : 0.0f;
+      cbin = inside ? cbin : 0.0f;
+      const float magnitude = inside ? magnitude_row[j] * weight_row[j] : 0.0f;
+      // in (0, 2n): the angle difference plus one turn
+      float obin = (angle_row[j] - orientation) * bins_per_degree + static_cast<float>(n);
+      // floor by truncation of positive values (std::floor is a call without SSE4.1);
+      // rbin + 1 may round up to d + 1 just below d: clamp.
+      const int r0 = std::min(static_cast<int>(rbin + 1.0f), d) - 1;
+      const int c0 = std::min(static_cast<int>(cbin + 1.0f), d) - 1;
+      const int o_turn = static_cast<int>(obin);
       rbin -= static_cast<float>(r0);
       cbin -= static_cast<float>(c0);
-      obin -= static_cast<float>(o0);
-      if (o0 < 0) o0 += n;
-      if (o0 >= n) o0 -= n;
-      // Trilinear interpolation into the padded (d+2) x (d+2) x (n+2) histogram.
+      obin -= static_cast<float>(o_turn);
+      const int o0 = o_turn & (n - 1);
+      static_assert((n & (n - 1)) == 0, "orientation bins wrap by a mask");
+      sample_index[k] = ((r0 + 1) * (d + 2) + c0 + 1) * (n + 2) + o0;
       const float v_r1 = magnitude * rbin;
       const float v_r0 = magnitude - v_r1;
       const float v_rc11 = v_r1 * cbin;
       const float v_rc10 = v_r1 - v_rc11;
       const float v_rc01 = v_r0 * cbin;
       const float v_rc00 = v_r0 - v_rc01;
-      const float v_rco111 = v_rc11 * obin;
-      const float v_rco110 = v_rc11 - v_rco111;
-      const float v_rco101 = v_rc10 * obin;
-      const float v_rco100 = v_rc10 - v_rco101;
-      const float v_rco011 = v_rc01 * obin;
-      const float v_rco010 = v_rc01 - v_rco011;
-      const float v_rco001 = v_rc00 * obin;
-      const float v_rco000 = v_rc00 - v_rco001;
-      float* histogram = histograms.data() + (j & 1) * histogram_length;
-      const int index = ((r0 + 1) * (d + 2) + c0 + 1) * (n + 2) + o0;
-      histogram[index] += v_rco000;
-      histogram[index + 1] += v_rco001;
-      histogram[index + (n + 2)] += v_rco010;
-      histogram[index + (n + 3)] += v_rco011;
-      histogram[index + (d + 2) * (n + 2)] += v_rco100;
-      histogram[index + (d + 2) * (n + 2) + 1] += v_rco101;
-      histogram[index + (d + 3) * (n + 2)] += v_rco110;
-      histogram[index + (d + 3) * (n + 2) + 1] += v_rco111;
+      const std::array<float, 4> spatial{v_rc00, v_rc01, v_rc10, v_rc11};
+      float* sample = sample_weights + 8 * k;
+      for (int q = 0; q < 4; ++q) {
+        sample[2 * q + 1] = spatial[static_cast<std::size_t>(q)] * obin;
+        sample[2 * q] = spatial[static_cast<std::size_t>(q)] - sample[2 * q + 1];
+      }
+    }
+    // Cells (r0, c0), (r0, c0 + 1), (r0 + 1, c0), (r0 + 1, c0 + 1) of the padded
+    // histogram; each gets the pair of bins o0, o0 + 1 (o0 + 1 = n is a guard bin).
+    constexpr std::array<int, 4> cell_offset{0, n + 2, (d + 2) * (n + 2), (d + 3) * (n + 2)};
+    for (k = 0; k < count; ++k) {
+      float* histogram = histograms.data() + ((first + k) & 1) * histogram_length + sample_index[k];
+      const float* w = sample_weights + 8 * k;
+      for (int q = 0; q < 4; ++q) {
+        float* bins = histogram + cell_offset[static_cast<std::size_t>(q)];
+        bins[0] += w[2 * q];
+        bins[1] += w[2 * q + 1];
+      }
     }
   }
   float* histogram = histograms.data();

@@ -74,7 +74,7 @@ class SiftDescriptorExtractor {
   SiftDescriptorOptions options_;
   int descriptor_radius_ = 0;
   int orientation_radius_ = 0;
-  std::vector<float> descriptor_weight_;   // by i^2 + j^2
+  std::vector<float> descriptor_weight_;   // (2R+1)^2, row-major from (-R, -R)
   std::vector<float> orientation_weight_;  // by i^2 + j^2
   cv::Mat smoothed_;
   cv::Mat magnitude_;

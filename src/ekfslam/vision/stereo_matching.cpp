@@ -48,31 +48,45 @@ ReferencePatch make_patch(const cv::Mat& image, int u, int v, int half) {
 }
 
 // NCC of `patch` against every patch centred on row v of `image` at columns
-// [first_column, last_column]: column sums over the band of 2·half+1 rows, then
-// sliding sums for the candidate's mean and variance; the cross term costs n
-// multiply-adds per candidate.
+// [first_column, last_column]: the band of 2·half+1 rows converted to float once,
+// column sums over it, then sliding sums for the candidate's mean and variance. The
+// cross term runs with the candidate innermost (one multiply-add per patch pixel over
+// a contiguous run of candidates, which the compiler vectorises); each candidate still
+// sums its n products in patch order, so the scores are those of the plain loop.
 void score_row(const cv::Mat& image, int v, int first_column, int last_column, int half,
                const ReferencePatch& patch, std::vector<float>& scores) {
   const int side = 2 * half + 1;
   const int n = side * side;
   const int band_first = first_column - half;
   const int band_width = last_column - first_column + side;
-  std::array<const std::uint8_t*, 2 * kMaxHalfWindow + 1> rows{};
-  for (int dy = 0; dy < side; ++dy)
-    rows[static_cast<std::size_t>(dy)] = image.ptr<std::uint8_t>(v - half + dy) + band_first;
-  thread_local std::vector<float> column_sum, column_sum_sq;
-  column_sum.assign(static_cast<std::size_t>(band_width), 0.0F);
-  column_sum_sq.assign(static_cast<std::size_t>(band_width), 0.0F);
+  const auto width = static_cast<std::size_t>(band_width);
+  thread_local std::vector<float> band, column_sum, column_sum_sq;
+  band.resize(static_cast<std::size_t>(side) * width);
+  column_sum.assign(width, 0.0F);
+  column_sum_sq.assign(width, 0.0F);
   for (int dy = 0; dy < side; ++dy) {
-    const std::uint8_t* row = rows[static_cast<std::size_t>(dy)];
-    for (int c = 0; c < band_width; ++c) {
+    const std::uint8_t* row = image.ptr<std::uint8_t>(v - half + dy) + band_first;
+    float* band_row = band.data() + static_cast<std::size_t>(dy) * width;
+    for (std::size_t c = 0; c < width; ++c) {
       const float value = row[c];
-      column_sum[static_cast<std::size_t>(c)] += value;
-      column_sum_sq[static_cast<std::size_t>(c)] += value * value;
+      band_row[c] = value;
+      column_sum[c] += value;
+      column_sum_sq[c] += value * value;
     }
   }
   const int count = last_column - first_column + 1;
-  scores.resize(static_cast<std::size_t>(count));
+  const auto candidates = static_cast<std::size_t>(count);
+  scores.assign(candidates, 0.0F);
+  float* cross = scores.data();  // the cross terms first, divided in place below
+  int i = 0;
+  for (int dy = 0; dy < side; ++dy) {
+    const float* band_row = band.data() + static_cast<std::size_t>(dy) * width;
+    for (int dx = 0; dx < side; ++dx) {
+      const float weight = patch.centred[static_cast<std::size_t>(i++)];
+      const float* shifted = band_row + dx;
+      for (std::size_t k = 0; k < candidates; ++k) cross[k] += weight * shifted[k];
+    }
+  }
   float window_sum = 0.0F;
   float window_sum_sq = 0.0F;
   for (int c = 0; c < side; ++c) {
@@ -87,17 +101,9 @@ void score_row(const cv::Mat& image, int v, int first_column, int last_column, i
       window_sum_sq += column_sum_sq[static_cast<std::size_t>(k + side - 1)] -
                        column_sum_sq[static_cast<std::size_t>(k - 1)];
     }
-    float cross = 0.0F;
-    int i = 0;
-    for (int dy = 0; dy < side; ++dy) {
-      const std::uint8_t* row = rows[static_cast<std::size_t>(dy)] + k;
-      for (int dx = 0; dx < side; ++dx) {
-        cross += patch.centred[static_cast<std::size_t>(i++)] * static_cast<float>(row[dx]);
-      }
-    }
     const float variance_n = std::max(0.0F, window_sum_sq - window_sum * window_sum * inv_n);
     const float denominator = patch.norm * std::sqrt(variance_n);
-    scores[static_cast<std::size_t>(k)] = denominator > 1e-3F ? cross / denominator : 0.0F;
+    cross[k] = denominator > 1e-3F ? cross[k] / denominator : 0.0F;
   }
 }
 
