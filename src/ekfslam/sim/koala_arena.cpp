@@ -111,7 +111,11 @@ KoalaArena KoalaArena::generate(const KoalaArenaConfig& config) {
       if (!clear) break;
       clear = (other.centre - box.centre).norm() > radius + 0.5 * other.size.head<2>().norm() + 0.05;
     }
-    if (clear) arena.boxes_.push_back(box);
+    if (clear) {
+      arena.boxes_.push_back(box);
+      arena.box_cos_.push_back(std::cos(box.yaw));
+      arena.box_sin_.push_back(std::sin(box.yaw));
+    }
   }
   const double wall = config.wall_half_extent;
   for (int w = 0; w < 4; ++w) {
@@ -179,9 +183,10 @@ std::optional<RayHit> KoalaArena::cast(const Eigen::Vector3d& origin,
     }
   }
 
-  for (const ArenaBox& box : boxes_) {
-    const double c = std::cos(box.yaw);
-    const double s = std::sin(box.yaw);
+  for (std::size_t b = 0; b < boxes_.size(); ++b) {
+    const ArenaBox& box = boxes_[b];
+    const double c = box_cos_[b];
+    const double s = box_sin_[b];
     const double rx = origin.x() - box.centre.x();
     const double ry = origin.y() - box.centre.y();
     const Eigen::Vector3d o(c * rx + s * ry, -s * rx + c * ry, origin.z());

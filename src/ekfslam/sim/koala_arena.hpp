@@ -92,6 +92,7 @@ class KoalaArena {
  private:
   KoalaArenaConfig config_;
   std::vector<ArenaBox> boxes_;
+  std::vector<double> box_cos_, box_sin_;  // of each box's yaw
   std::vector<ArenaPoster> posters_;
   std::vector<Eigen::Vector2d> waypoints_;
 };
