@@ -14,5 +14,6 @@ void register_stereo_eval_command(CLI::App& app);
 void register_swing_command(CLI::App& app);
 void register_koala_command(CLI::App& app);
 void register_render_swing_command(CLI::App& app);
+void register_klt_eval_command(CLI::App& app);
 
 }  // namespace ekfslam::app

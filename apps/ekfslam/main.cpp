@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
   ekfslam::app::register_mrclam_command(app);
   ekfslam::app::register_victoria_command(app);
   ekfslam::app::register_stereo_eval_command(app);
+  ekfslam::app::register_klt_eval_command(app);
   ekfslam::app::register_swing_command(app);
   ekfslam::app::register_koala_command(app);
   ekfslam::app::register_render_swing_command(app);

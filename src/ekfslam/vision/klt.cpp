@@ -232,12 +232,27 @@ std::vector<Track> KltTracker::track(const KltPyramid& previous, const KltPyrami
   for (std::size_t k = 0; k < points.size(); ++k) {
     const cv::Point2f guess = initial_points != nullptr ? (*initial_points)[k] : points[k];
     const bool has_affine = initial_affine != nullptr && options_.affine;
-    Track forward = track_one(previous, current, points[k], guess,
-                              has_affine ? (*initial_affine)[k] : Eigen::Matrix2d::Identity());
+    // The affine refinement can run away on real windows that straddle a depth edge
+    // or are textured in one direction only; with affine_fallback the converged
+    // translation estimate stands instead (Shi and Tomasi's own split: translation to
+    // track, affine to judge), still judged by the dissimilarity check.
+    const auto track_with_fallback = [&](const KltPyramid& from, const KltPyramid& to,
+                                         const cv::Point2f& point, const cv::Point2f& start,
+                                         const Eigen::Matrix2d& affine) {
+      Track track = track_one(from, to, point, start, affine, false);
+      if (options_.affine && options_.affine_fallback && track.status == TrackStatus::kDiverged) {
+        track = track_one(from, to, point, start, Eigen::Matrix2d::Identity(), true);
+      }
+      return track;
+    };
+    Track forward =
+        track_with_fallback(previous, current, points[k], guess,
+                            has_affine ? (*initial_affine)[k] : Eigen::Matrix2d::Identity());
     forward.forward_backward_error = std::numeric_limits<double>::quiet_NaN();
     if (options_.forward_backward && forward.ok()) {
       const Eigen::Matrix2d inverse = forward.affine.inverse();
-      const Track backward = track_one(current, previous, forward.point, points[k], inverse);
+      const Track backward =
+          track_with_fallback(current, previous, forward.point, points[k], inverse);
       if (backward.status == TrackStatus::kOutOfImage ||
           backward.status == TrackStatus::kLowTexture ||
           backward.status == TrackStatus::kDiverged) {
@@ -258,7 +273,8 @@ std::vector<Track> KltTracker::track(const KltPyramid& previous, const KltPyrami
 
 Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& current,
                             const cv::Point2f& point, const cv::Point2f& initial_point,
-                            const Eigen::Matrix2d& initial_affine) const {
+                            const Eigen::Matrix2d& initial_affine,
+                            bool translation_only) const {
   Track result;
   result.dissimilarity = std::numeric_limits<double>::quiet_NaN();
   const int border = previous.border();
@@ -270,7 +286,8 @@ Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& curren
 
   // Start from a known warp (e.g. the backward pass of the forward-backward check)
   // by going straight to the affine stage on the finest level.
-  const bool warp_given = options_.affine && !initial_affine.isIdentity(0.0);
+  const bool affine = options_.affine && !translation_only;
+  const bool warp_given = affine && !initial_affine.isIdentity(0.0);
   Eigen::Vector2d position(initial_point.x, initial_point.y);  // level-0 coordinates
 
   if (!warp_given) {
@@ -354,7 +371,7 @@ Track KltTracker::track_one(const KltPyramid& previous, const KltPyramid& curren
   const double tx = static_cast<double>(point.x) + border;
   const double ty = static_cast<double>(point.y) + border;
 
-  if (!options_.affine) {
+  if (!affine) {
     // Translation only: the dissimilarity on the translation window.
     const int count = (2 * h + 1) * (2 * h + 1);
     sample_translated_window(previous.image(0), tx, ty, h, work.templ.data());

@@ -53,6 +53,9 @@ struct KltOptions {
   double affine_epsilon = 1e-3;
   /// Singular values of A outside [1/max, max] mean the fit ran away.
   double max_affine_stretch = 2.0;
+  /// When the affine refinement diverges, keep the converged translation estimate
+  /// (judged by the dissimilarity on the translation window) instead of failing.
+  bool affine_fallback = false;
 
   /// Fit gain and bias (J = g I + b) in the residual.
   bool photometric = true;
@@ -142,7 +145,8 @@ class KltTracker {
 
  private:
   Track track_one(const KltPyramid& previous, const KltPyramid& current, const cv::Point2f& point,
-                  const cv::Point2f& initial_point, const Eigen::Matrix2d& initial_affine) const;
+                  const cv::Point2f& initial_point, const Eigen::Matrix2d& initial_affine,
+                  bool translation_only) const;
 
   KltOptions options_;
 };

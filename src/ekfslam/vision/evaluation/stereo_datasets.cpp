@@ -40,6 +40,9 @@ std::vector<fs::path> sorted_pngs(const fs::path& dir) {
   return files;
 }
 
+
+}  // namespace
+
 // Pose at time t by linear interpolation of position and slerp of rotation between
 // the bracketing samples; clamps to the ends (within 50 ms), throws beyond.
 Eigen::Isometry3d pose_at(const Trajectory& trajectory, double t, const std::string& name) {
@@ -65,7 +68,6 @@ Eigen::Isometry3d pose_at(const Trajectory& trajectory, double t, const std::str
   return out;
 }
 
-}  // namespace
 
 std::vector<GroundTruthPair> middlebury_pairs(const fs::path& datasets) {
   const fs::path middlebury = datasets / "middlebury_stereo";

@@ -39,6 +39,11 @@ StereoSequence image_folder_sequence(const std::string& name, const std::filesys
                                      const std::filesystem::path& right, const RectifiedStereo& rig,
                                      int max_disparity);
 
+/// Pose at time t: positions interpolated linearly, rotations by slerp between the
+/// bracketing samples; clamps to the ends within 50 ms, throws std::runtime_error
+/// (naming `name`) beyond.
+Eigen::Isometry3d pose_at(const Trajectory& trajectory, double t, const std::string& name);
+
 /// KITTI 2011_09_26 rectified values assumed for kitti_city_stereo (1242x375).
 RectifiedStereo kitti_2011_09_26_rig();
 
