@@ -164,6 +164,8 @@ bool search(const cv::Mat& from, const cv::Mat& to, int u, int v, int sign, int 
   return true;
 }
 
+double sub_pixel_disparity(const Search& search);
+
 }  // namespace
 
 double parabola_peak_offset(double s_minus, double s_0, double s_plus) {
@@ -194,6 +196,7 @@ std::vector<StereoMatch> match_stereo(const cv::Mat& left, const cv::Mat& right,
   std::vector<StereoMatch> matches(corners.size());
   Search forward;
   Search backward;
+  Search beside;
   for (std::size_t i = 0; i < corners.size(); ++i) {
     StereoMatch& match = matches[i];
     const int u = static_cast<int>(std::lround(corners[i].x));
@@ -259,15 +262,43 @@ std::vector<StereoMatch> match_stereo(const cv::Mat& left, const cv::Mat& right,
         continue;
       }
     }
-    const auto at = [&](int index) {
-      return static_cast<double>(forward.scores[static_cast<std::size_t>(index)]);
-    };
-    match.disparity =
-        d + parabola_peak_offset(at(best_index - 1), at(best_index), at(best_index + 1));
+    match.disparity = sub_pixel_disparity(forward);
+    if (params.edge_window_shift > 0) {
+      bool consistent = true;
+      for (const int offset : {-params.edge_window_shift, params.edge_window_shift}) {
+        const int u_side = u + offset;
+        consistent = u_side >= margin && u_side <= reference.cols - 1 - margin &&
+                     search(reference, other, u_side, v, sign, half, params.window_shift,
+                            params.min_disparity, params.max_disparity, beside) &&
+                     std::abs(sub_pixel_disparity(beside) - match.disparity) <=
+                         params.edge_disparity_tolerance;
+        if (!consistent) break;
+      }
+      if (!consistent) {
+        match.status = StereoMatchStatus::kDepthEdge;
+        continue;
+      }
+    }
     match.status = StereoMatchStatus::kMatched;
   }
   return matches;
 }
+
+namespace {
+
+// The best disparity of a search, refined by the parabola through its neighbours
+// when it is not at an end of the range.
+double sub_pixel_disparity(const Search& search) {
+  const int best = search.best;
+  const int d = search.d_first + best;
+  if (best <= 0 || best + 1 >= static_cast<int>(search.scores.size())) return d;
+  const auto at = [&](int index) {
+    return static_cast<double>(search.scores[static_cast<std::size_t>(index)]);
+  };
+  return d + parabola_peak_offset(at(best - 1), at(best), at(best + 1));
+}
+
+}  // namespace
 
 Eigen::Vector3d triangulate_rectified(const RectifiedStereo& rig, double u, double v,
                                       double disparity, Eigen::Matrix3d* J_uvd) {

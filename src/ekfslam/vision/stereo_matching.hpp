@@ -50,6 +50,16 @@ struct StereoMatchParams {
   /// 0: one window centred on the corner (the paper). s > 0: also the eight windows
   /// offset by s pixels (multiple windows), keeping the best score per disparity.
   int window_shift = 0;
+  /// Depth-edge test: the 5x5 windows centred `edge_window_shift` px left and right of
+  /// the corner (each still holding it) must find their best disparity within
+  /// `edge_disparity_tolerance` px of the corner's. A patch on one surface passes
+  /// (its neighbours see the same surface); a patch straddling an occluding contour
+  /// fails, as one neighbour sees mostly the background and the other the
+  /// foreground. Measured on Middlebury (docs/stereo_front_end.md): share within 1 px
+  /// tsukuba 92.9 -> 95.5 %, venus 96.8 -> 98.6 %, aloe 95.1 -> 97.4 %, keeping ~90 %
+  /// of the matches. 0 disables the test.
+  int edge_window_shift = 2;
+  double edge_disparity_tolerance = 1.0;
 };
 
 /// Why a corner has no (valid) match.
@@ -61,6 +71,7 @@ enum class StereoMatchStatus {
   kAtRangeLimit,  ///< best score at the end of the disparity range (no parabola)
   kAmbiguous,     ///< a second peak within uniqueness_margin of the best
   kCrossCheckFailed,
+  kDepthEdge,  ///< windows beside the corner disagree on the disparity (edge_window_shift)
 };
 
 struct StereoMatch {

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -171,22 +173,55 @@ TEST(StereoTriangulation, EquationFiveJacobianAndCovariance) {
   for (int i = 0; i < 3; ++i) EXPECT_NEAR(sample(i, i) / p.covariance(i, i), 1.0, 0.05);
 }
 
-TEST(SparseStereo, TsukubaAtLocallyMaximalCornersBeatsSgbm) {
+TEST(SparseStereo, MiddleburyAtLocallyMaximalCornersBeatsSgbm) {
+  // Measured with the default matcher (depth-edge test on; docs/stereo_front_end.md):
+  // tsukuba 95.5 % within 1 px (339 of 355 cross-validated), SGBM 92.4 % at the same
+  // pixels; venus 98.6 % (622 of 631), SGBM 94.3 %. Bounds: the 95 % target
+  // (tsukuba is 2 matches above it; without the depth-edge test it is 92.9 %),
+  // venus its figure less 1.5 points (~10 matches), match counts less ~10 %, and
+  // better than SGBM at the same pixels. Aloe (97.4 %) is left to `stereo-eval`: its
+  // 1282x1110 SGBM run is too slow for the ASan pass.
+  struct Expected {
+    const char* name;
+    double min_share;
+    std::size_t min_matches;
+  };
+  const std::vector<Expected> expected{{"tsukuba", 0.95, 320}, {"venus", 0.97, 570}};
+  const std::vector<GroundTruthPair> pairs = middlebury_pairs(shared_datasets_dir());
+  for (const Expected& e : expected) {
+    const auto pair = std::find_if(pairs.begin(), pairs.end(),
+                                   [&](const GroundTruthPair& p) { return p.name == e.name; });
+    ASSERT_NE(pair, pairs.end()) << e.name;
+    const SparseStereoReport report = evaluate_sparse_stereo(
+        pair->name, read_gray_image(pair->left), read_gray_image(pair->right),
+        read_disparity_ground_truth(pair->ground_truth, pair->ground_truth_scale),
+        pair->max_disparity);
+    EXPECT_GT(report.cross_validated, e.min_matches) << e.name;
+    EXPECT_GE(report.ours.share_within_1px, e.min_share) << e.name;
+    EXPECT_GT(report.ours.share_within_1px, report.sgbm_at_ours.share_within_1px) << e.name;
+  }
+}
+
+TEST(SparseStereo, DepthEdgeTestRaisesTsukubaAccuracy) {
+  // The same pair without the depth-edge test: 92.9 % (364 of 392). The test must
+  // remove mostly wrong matches: the share rises, and fewer than 15 % are dropped.
   const std::vector<GroundTruthPair> pairs = middlebury_pairs(shared_datasets_dir());
   const GroundTruthPair& tsukuba = pairs.front();
   ASSERT_EQ(tsukuba.name, "tsukuba");
-  const SparseStereoReport report = evaluate_sparse_stereo(
-      tsukuba.name, read_gray_image(tsukuba.left), read_gray_image(tsukuba.right),
-      read_disparity_ground_truth(tsukuba.ground_truth, tsukuba.ground_truth_scale),
-      tsukuba.max_disparity);
-  EXPECT_GT(report.cross_validated, 350u);  // measured 392 of 529 corners with GT
-  // The target is 95 % within 1 px; measured 92.9 % (364 of 392). Most misses
-  // are corners on occluding contours, whose 5x5 patch straddles two depths and
-  // follows the foreground while the ground truth at the pixel is the background
-  // (docs/stereo_front_end.md). Bound: the measured figure less 2 points (8 of ~390
-  // matches), and better than SGBM at the same pixels.
-  EXPECT_GE(report.ours.share_within_1px, 0.91);
-  EXPECT_GT(report.ours.share_within_1px, report.sgbm_at_ours.share_within_1px);
+  const cv::Mat left = read_gray_image(tsukuba.left);
+  const cv::Mat right = read_gray_image(tsukuba.right);
+  const cv::Mat truth =
+      read_disparity_ground_truth(tsukuba.ground_truth, tsukuba.ground_truth_scale);
+  SparseStereoOptions without;
+  without.matching.edge_window_shift = 0;
+  const SparseStereoReport plain =
+      evaluate_sparse_stereo(tsukuba.name, left, right, truth, tsukuba.max_disparity, without);
+  const SparseStereoReport with =
+      evaluate_sparse_stereo(tsukuba.name, left, right, truth, tsukuba.max_disparity);
+  EXPECT_LT(plain.ours.share_within_1px, 0.94);
+  EXPECT_GT(with.ours.share_within_1px, plain.ours.share_within_1px + 0.015);
+  EXPECT_GT(static_cast<double>(with.cross_validated),
+            0.85 * static_cast<double>(plain.cross_validated));
 }
 
 }  // namespace
