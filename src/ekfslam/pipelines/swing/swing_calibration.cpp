@@ -1,6 +1,7 @@
 #include "ekfslam/pipelines/swing/swing_calibration.hpp"
 
 #include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <Eigen/QR>
 #include <algorithm>
@@ -59,6 +60,8 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   const double span = *max_alpha - *min_alpha;
   if (!(span >= options.min_span_deg * kDegree)) {
     std::ostringstream message;
+    message.setf(std::ios::fixed);
+    message.precision(2);
     message << "fit_swing_axis: calibration swing too small to fix the axis: span "
             << span / kDegree << " deg < min " << options.min_span_deg << " deg (" << n
             << " poses)";
