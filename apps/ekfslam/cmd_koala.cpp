@@ -231,10 +231,10 @@ void run_koala(const KoalaOptions& options) {
              "({:.1f} %)\n",
              evaluation.reobserved, evaluation.gated_out, evaluation.candidates,
              evaluation.cross_check_passed, 100.0 * evaluation.cross_check_share);
-  fmt::print("  stereo failures   {} dissimilar, {} round trip, {} ambiguous, {} other; {} bad "
-             "triangulations\n",
+  fmt::print("  stereo failures   {} dissimilar, {} round trip, {} ambiguous, {} centre check, {} "
+             "other; {} bad triangulations\n",
              evaluation.stereo_dissimilar, evaluation.stereo_round_trip, evaluation.stereo_ambiguous,
-             evaluation.stereo_other, evaluation.bad_triangulation);
+             evaluation.centre_check_failed, evaluation.stereo_other, evaluation.bad_triangulation);
   fmt::print("  pipeline          {:.1f} ms CPU per step ({:.1f} ms max; wall {:.1f} ms), robot motion "
              "{:.2f} s per step: {:.1f}x real time on one core (wall: {:.1f}x)\n",
              1e3 * evaluation.cpu_seconds_per_step, 1e3 * evaluation.max_cpu_seconds_per_step,

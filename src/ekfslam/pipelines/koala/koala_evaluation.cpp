@@ -54,6 +54,8 @@ KoalaEvaluation evaluate_koala(const KoalaResult& result) {
     e.stereo_round_trip += s.stereo_round_trip;
     e.stereo_other += s.stereo_other;
     e.stereo_ambiguous += s.stereo_ambiguous;
+    e.centre_check_failed += s.centre_check_failed;
+    e.epipolar_texture_low += s.epipolar_texture_low;
     e.bad_triangulation += s.bad_triangulation;
     e.max_seconds_per_step = std::max(e.max_seconds_per_step, s.seconds);
     e.max_cpu_seconds_per_step = std::max(e.max_cpu_seconds_per_step, s.cpu_seconds);
@@ -85,6 +87,7 @@ nlohmann::json koala_summary_json(const KoalaResult& result, const KoalaEvaluati
       {"predicted_visible", e.predicted_visible},
       {"tracked_left", e.tracked},
       {"new_windows", e.candidates},
+      {"windows_low_epipolar_texture", e.epipolar_texture_low},
       {"cross_check_passed", e.cross_check_passed},
       {"cross_check_share", e.cross_check_share},
       {"stereo_failures",
@@ -92,6 +95,7 @@ nlohmann::json koala_summary_json(const KoalaResult& result, const KoalaEvaluati
         {"round_trip", e.stereo_round_trip},
         {"out_of_image_low_texture_diverged", e.stereo_other},
         {"ambiguous", e.stereo_ambiguous},
+        {"centre_check", e.centre_check_failed},
         {"bad_triangulation", e.bad_triangulation}}},
       {"seconds_per_step", e.seconds_per_step},
       {"max_seconds_per_step", e.max_seconds_per_step},

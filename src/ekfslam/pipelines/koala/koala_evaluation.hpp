@@ -34,6 +34,8 @@ struct KoalaEvaluation {
   long stereo_round_trip = 0;
   long stereo_other = 0;
   long stereo_ambiguous = 0;
+  long centre_check_failed = 0;
+  long epipolar_texture_low = 0;
   long bad_triangulation = 0;
   double cross_check_share = 0.0;
   double seconds_per_step = 0.0;      ///< wall

@@ -58,6 +58,26 @@ bool inside_image(const Eigen::Vector2d& p, const cv::Mat& image, double border)
          p.y() <= image.rows - 1 - border;
 }
 
+// Mean squared image derivative along unit direction e over the (2h+1)^2 window at p.
+double directional_texture(const vision::KltPyramid& pyramid, const Eigen::Vector2d& p,
+                           const Eigen::Vector2d& e, int h) {
+  const int b = pyramid.border();
+  const int cx = static_cast<int>(std::lround(p.x())) + b;
+  const int cy = static_cast<int>(std::lround(p.y())) + b;
+  const cv::Mat& gx = pyramid.gradient_x(0);
+  const cv::Mat& gy = pyramid.gradient_y(0);
+  double sum = 0.0;
+  for (int y = cy - h; y <= cy + h; ++y) {
+    const float* rx = gx.ptr<float>(y);
+    const float* ry = gy.ptr<float>(y);
+    for (int x = cx - h; x <= cx + h; ++x) {
+      const double d = e.x() * static_cast<double>(rx[x]) + e.y() * static_cast<double>(ry[x]);
+      sum += d * d;
+    }
+  }
+  return sum / ((2 * h + 1) * (2 * h + 1));
+}
+
 }  // namespace
 
 vision::KltOptions KoalaSlamConfig::default_stereo_klt() {
@@ -85,6 +105,17 @@ vision::KltOptions KoalaSlamConfig::default_track_klt() {
   return o;
 }
 
+vision::KltOptions KoalaSlamConfig::default_centre_klt() {
+  vision::KltOptions o;
+  o.half_window = 4;
+  o.pyramid_levels = 1;
+  o.affine = false;
+  o.photometric = true;
+  o.max_dissimilarity = 0.35;
+  o.forward_backward = false;
+  return o;
+}
+
 struct KoalaSlam::Landmark {
   LandmarkId id = 0;
   vision::KltPyramid window;           // the stored window (template crop) as a pyramid
@@ -101,7 +132,8 @@ KoalaSlam::KoalaSlam(const vision::ActiveHead& head, const KoalaSlamConfig& conf
       config_(config),
       filter_(3),
       stereo_tracker_(config.stereo_klt),
-      track_tracker_(config.track_klt) {
+      track_tracker_(config.track_klt),
+      centre_tracker_(config.centre_klt) {
   if (!initial_pose.allFinite() || !(config.pixel_sigma > 0.0) ||
       !(config.reobservation_pixel_sigma > 0.0) || config.template_radius < 8) {
     throw std::invalid_argument("KoalaSlam: bad initial pose or configuration");
@@ -260,6 +292,19 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
       }
     }
     if (!free) continue;
+    // The epipolar direction: how the right image of the left ray moves with depth,
+    // transferred to the left image (the two views are nearly parallel).
+    const vision::Ray ray = head_.pixel_ray(HeadCamera::kLeft, left_pose, p);
+    const Eigen::Vector2d near = head_.project(HeadCamera::kRight, right_pose,
+                                               ray.origin + 0.5 * ray.direction.normalized());
+    const Eigen::Vector2d far = head_.project(HeadCamera::kRight, right_pose,
+                                              ray.origin + 3.0 * ray.direction.normalized());
+    if (!near.allFinite() || !far.allFinite() || (near - far).norm() < 1e-6) continue;
+    if (directional_texture(left_pyramid, p, (near - far).normalized(),
+                            config_.stereo_klt.half_window) < config_.min_epipolar_texture) {
+      ++stats.epipolar_texture_low;
+      continue;
+    }
     points.push_back(to_cv(p));
     occupied.push_back(p);
   }
@@ -292,6 +337,44 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
       } else if (!converged[i] && (stereo[i].status == vision::TrackStatus::kTracked ||
                                    tracks[i].status == vision::TrackStatus::kForwardBackward)) {
         stereo[i] = tracks[i];  // keep the most telling failure for the statistics
+      }
+    }
+  }
+  // Occlusion check: small windows at the centre and 5 px left, right, above and below it,
+  // each started at the match shifted alike, must stay there. A window astride an
+  // occluding edge (a floor line ending behind a box: a T-junction that moves along the
+  // edge between the views) matches at one side's disparity; the other side's small
+  // window then slides to its own. Run on crops around the window and the match.
+  const int check_radius = 16;
+  const std::vector<cv::Point2f> offsets{{0.0F, 0.0F}, {5.0F, 0.0F}, {-5.0F, 0.0F},
+                                         {0.0F, 5.0F}, {0.0F, -5.0F}};
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    if (!converged[i] || ambiguous[i]) continue;
+    const int lx = static_cast<int>(std::lround(points[i].x));
+    const int ly = static_cast<int>(std::lround(points[i].y));
+    const int rx = static_cast<int>(std::lround(stereo[i].point.x));
+    const int ry = static_cast<int>(std::lround(stereo[i].point.y));
+    const vision::KltPyramid left_crop =
+        centre_tracker_.make_pyramid(crop_window(view.left, lx, ly, check_radius));
+    const vision::KltPyramid right_crop =
+        centre_tracker_.make_pyramid(crop_window(view.right, rx, ry, check_radius));
+    const cv::Point2f left_origin(static_cast<float>(lx - check_radius),
+                                  static_cast<float>(ly - check_radius));
+    const cv::Point2f right_origin(static_cast<float>(rx - check_radius),
+                                   static_cast<float>(ry - check_radius));
+    std::vector<cv::Point2f> from, start;
+    for (const cv::Point2f& o : offsets) {
+      from.push_back(points[i] + o - left_origin);
+      start.push_back(stereo[i].point + o - right_origin);
+    }
+    const std::vector<vision::Track> checks =
+        centre_tracker_.track(left_crop, right_crop, from, &start);
+    for (std::size_t j = 0; j < checks.size(); ++j) {
+      if (checks[j].ok() && cv::norm(checks[j].point - start[j]) > config_.centre_check_radius) {
+        ++stats.centre_check_failed;
+        ambiguous[i] = true;
+        --stats.stereo_ambiguous;  // counted as an occlusion-check failure instead
+        break;
       }
     }
   }

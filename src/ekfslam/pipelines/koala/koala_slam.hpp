@@ -89,6 +89,17 @@ struct KoalaSlamConfig {
   vision::KltOptions stereo_klt = default_stereo_klt();
   /// Frame-to-frame re-observation from the stored window, started at the EKF prediction.
   vision::KltOptions track_klt = default_track_klt();
+  /// Occlusion check of a new window's match: small windows (translation only) at the
+  /// centre and 5 px beside it, started at the match shifted alike, must stay within
+  /// centre_check_radius px. A window astride an occluding edge matches one side's
+  /// disparity; a small window on the other side then slides to its own.
+  vision::KltOptions centre_klt = default_centre_klt();
+  double centre_check_radius = 1.0;
+  /// Texture along the epipolar line: mean (grad I . e)^2 over the stereo window,
+  /// (grey levels / px)^2, e the epipolar direction. A window on a grid line or edge that
+  /// runs along the epipolar line passes eq. 8.9 on the floor's faint texture across it
+  /// but leaves the disparity free: the KLT then slides along the line.
+  double min_epipolar_texture = 60.0;
   int template_radius = 32;   ///< stored windows are (2r+1)^2 crops
   /// Initial right-image guesses for new windows: the left pixel's ray at these depths
   /// (m) seen by the right camera, all tried; the matches that converge must agree (the
@@ -107,6 +118,7 @@ struct KoalaSlamConfig {
 
   static vision::KltOptions default_stereo_klt();
   static vision::KltOptions default_track_klt();
+  static vision::KltOptions default_centre_klt();
 };
 
 struct KoalaStepStats {
@@ -120,6 +132,8 @@ struct KoalaStepStats {
   int stereo_round_trip = 0;  ///< new windows that failed the right -> left check
   int stereo_other = 0;       ///< out of image, low texture or diverged
   int stereo_ambiguous = 0;   ///< starts at different depths converged to different matches
+  int centre_check_failed = 0;  ///< the small window at the centre moved off the match
+  int epipolar_texture_low = 0; ///< too little texture along the epipolar line
   int bad_triangulation = 0;  ///< rays missing each other, behind, or out of depth range
   int initialised = 0;
   double seconds = 0.0;       ///< pipeline wall time for the step (no image source)
@@ -178,6 +192,7 @@ class KoalaSlam {
   EkfSlam filter_;
   vision::KltTracker stereo_tracker_;
   vision::KltTracker track_tracker_;
+  vision::KltTracker centre_tracker_;
   std::vector<std::unique_ptr<Landmark>> landmarks_;
   LandmarkId next_id_ = 1;
   std::size_t step_ = 0;
