@@ -97,19 +97,6 @@ SwingRenderOptions SwingRenderOptions::from_seed(std::uint64_t seed) {
   return o;
 }
 
-double AutoExposure::gain_for_frame(double mean_radiance) {
-  if (!options_.automatic) return options_.fixed_gain;
-  const double wanted = std::clamp(options_.target_mean_grey / std::max(mean_radiance, 1e-6),
-                                   options_.min_gain, options_.max_gain);
-  if (!started_) {
-    started_ = true;
-    gain_ = wanted;
-  }
-  const double used = gain_;
-  gain_ = std::exp(std::log(gain_) + options_.adaptation * (std::log(wanted) - std::log(gain_)));
-  return used;
-}
-
 struct SwingRenderer::CameraBuffers {
   int width = 0, height = 0;
   std::vector<float> radiance;
@@ -265,7 +252,19 @@ SwingStereoFrame SwingRenderer::render(double swing_deg, int frame_index,
   for (float v : right.radiance) sum += static_cast<double>(v);
   SwingStereoFrame frame;
   frame.mean_radiance = sum / static_cast<double>(left.radiance.size() + right.radiance.size());
-  frame.gain = exposure_.gain_for_frame(frame.mean_radiance);
+  // Metering on every 4th pixel of both images, saturation included.
+  auto mean_grey_at = [&](double gain) {
+    double total = 0.0;
+    std::size_t count = 0;
+    for (const CameraBuffers* b : {&left, &right}) {
+      for (std::size_t i = 0; i < b->radiance.size(); i += 4) {
+        total += std::min(255.0, gain * static_cast<double>(b->radiance[i]));
+        ++count;
+      }
+    }
+    return total / static_cast<double>(count);
+  };
+  frame.gain = exposure_.gain_for_frame(mean_grey_at);
 
   const SwingSensorNoise& noise = options_.noise;
   auto develop = [&](const CameraBuffers& buffers, int camera) {

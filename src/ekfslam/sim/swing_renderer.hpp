@@ -12,6 +12,8 @@
 // x right, y down, z forward; the right camera sits at +baseline along the left's x.
 
 #include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <opencv2/core.hpp>
@@ -74,13 +76,34 @@ struct SwingRenderOptions {
   static SwingRenderOptions from_seed(std::uint64_t seed);
 };
 
-/// Auto exposure with a lag: the gain of frame k comes from the metering of frames < k.
+/// Auto exposure with a lag, metering the developed (saturated) image as a camera does:
+/// the gain of frame k comes from the metering of frames < k.
 class AutoExposure {
  public:
   explicit AutoExposure(const SwingExposureOptions& options) : options_(options) {}
-  /// The gain (grey levels per unit radiance) to apply to the frame whose mean radiance
-  /// is `mean_radiance`; the first frame is metered directly (converged start).
-  double gain_for_frame(double mean_radiance);
+  /// The gain (grey levels per unit radiance) to apply to a frame; `mean_grey_at(gain)`
+  /// is the mean grey level the frame would have (saturation included). The first frame
+  /// is metered until converged (bisection); later frames correct a fraction
+  /// `adaptation` of the log error measured with the gain they were taken with.
+  template <typename MeanGreyAt>
+  double gain_for_frame(MeanGreyAt&& mean_grey_at) {
+    if (!options_.automatic) return options_.fixed_gain;
+    if (!started_) {
+      started_ = true;
+      double lo = std::log(options_.min_gain), hi = std::log(options_.max_gain);
+      for (int i = 0; i < 40; ++i) {
+        const double mid = 0.5 * (lo + hi);
+        (mean_grey_at(std::exp(mid)) < options_.target_mean_grey ? lo : hi) = mid;
+      }
+      gain_ = std::exp(0.5 * (lo + hi));
+    }
+    const double used = gain_;
+    const double measured = std::max(mean_grey_at(used), 1e-3);
+    const double error = std::log(options_.target_mean_grey / measured);
+    gain_ = std::clamp(used * std::exp(options_.adaptation * error), options_.min_gain,
+                       options_.max_gain);
+    return used;
+  }
   void reset() { started_ = false; }
 
  private:

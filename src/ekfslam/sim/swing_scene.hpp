@@ -46,8 +46,8 @@ struct SwingSceneOptions {
 
   // House (frame H).
   double house_floor_z = 3.35, house_top_z = 8.5;
-  double house_min_x = -6.5, house_max_x = 4.0, house_half_y = 4.0;
-  double walkway_width = 1.3;  ///< outside the house sides, at the floor level
+  double house_min_x = -5.5, house_max_x = 3.5, house_half_y = 3.2;
+  double walkway_width = 1.2;  ///< outside the house sides, at the floor level
   double walkway_z = 3.32;     ///< grating plane
   double grating_pitch_x = 0.05, grating_pitch_y = 0.05;
   double grating_bar_x = 0.012;  ///< width of the bars that run along y (repeat along x)
