@@ -15,8 +15,12 @@
 #include <random>
 #include <stdexcept>
 
+#include "ekfslam/vision/corners.hpp"
 #include "ekfslam/vision/descriptors.hpp"
 #include "ekfslam/vision/evaluation/klt_accuracy.hpp"
+#include "ekfslam/vision/evaluation/stereo_datasets.hpp"
+#include "ekfslam/vision/evaluation/stereo_evaluation.hpp"
+#include "ekfslam/vision/stereo_matching.hpp"
 
 namespace ekfslam::vision {
 namespace {
@@ -214,6 +218,157 @@ TEST(Descriptors, RejectsColourImages) {
   SiftDescriptorExtractor extractor;
   const cv::Mat colour(10, 10, CV_8UC3, cv::Scalar::all(0));
   EXPECT_THROW(extractor.compute(colour, {cv::Point2f(5, 5)}), std::invalid_argument);
+}
+
+// Our descriptor against cv::SIFT::compute on real image pairs with known geometry:
+// the same Locally Maximal corners, the same orientations (ours, passed to OpenCV as
+// KeyPoint::angle) and support (KeyPoint size 2 sigma), the same ratio test. A
+// match is correct when the true position of the query lies within 2 px of the
+// matched corner; recall is correct matches over the queries that have a corner
+// within 2 px of their true position.
+struct PrecisionRecall {
+  int matchable = 0;
+  int accepted = 0;
+  int correct = 0;
+  double precision() const { return accepted > 0 ? static_cast<double>(correct) / accepted : 0.0; }
+  double recall() const { return matchable > 0 ? static_cast<double>(correct) / matchable : 0.0; }
+};
+
+std::vector<cv::Point2f> to_points(const std::vector<Corner>& corners) {
+  std::vector<cv::Point2f> points;
+  for (const Corner& c : corners) points.emplace_back(c.x, c.y);
+  return points;
+}
+
+/// truth[i]: where query i truly is in the train image (NaN: unknown, not scored).
+PrecisionRecall score(const std::vector<cv::Point2f>& truth,
+                      const std::vector<cv::Point2f>& train_points,
+                      const std::vector<DescriptorMatch>& matches) {
+  constexpr float kRadius = 2.0f;
+  PrecisionRecall out;
+  for (const cv::Point2f& t : truth) {
+    if (std::isnan(t.x)) continue;
+    for (const cv::Point2f& p : train_points) {
+      if (std::hypot(p.x - t.x, p.y - t.y) <= kRadius) {
+        ++out.matchable;
+        break;
+      }
+    }
+  }
+  for (const DescriptorMatch& m : matches) {
+    const cv::Point2f& t = truth[static_cast<std::size_t>(m.query)];
+    if (std::isnan(t.x)) continue;
+    ++out.accepted;
+    const cv::Point2f& p = train_points[static_cast<std::size_t>(m.train)];
+    if (std::hypot(p.x - t.x, p.y - t.y) <= kRadius) ++out.correct;
+  }
+  return out;
+}
+
+struct OursAndOpenCv {
+  PrecisionRecall ours;
+  PrecisionRecall opencv;
+};
+
+OursAndOpenCv compare_with_opencv(const cv::Mat& query_image,
+                                  const std::vector<cv::Point2f>& query_points,
+                                  const cv::Mat& train_image,
+                                  const std::vector<cv::Point2f>& train_points,
+                                  const std::vector<cv::Point2f>& truth) {
+  SiftDescriptorExtractor extractor;
+  const SiftDescriptors query = extractor.compute(query_image, query_points);
+  const SiftDescriptors train = extractor.compute(train_image, train_points);
+  const auto opencv = [&](const cv::Mat& image, const std::vector<cv::Point2f>& points,
+                          const std::vector<float>& angles) {
+    std::vector<cv::KeyPoint> keypoints;
+    for (std::size_t k = 0; k < points.size(); ++k) {
+      keypoints.push_back(extractor.keypoint(points[k], angles[k]));
+    }
+    cv::Mat descriptors;
+    cv::SIFT::create()->compute(image, keypoints, descriptors);
+    EXPECT_EQ(descriptors.rows, static_cast<int>(points.size()));  // none dropped, same order
+    return descriptors;
+  };
+  OursAndOpenCv out;
+  out.ours = score(truth, train_points, match_ratio_test(query.descriptors, train.descriptors));
+  out.opencv = score(truth, train_points,
+                     match_ratio_test(opencv(query_image, query_points, query.angles_deg),
+                                      opencv(train_image, train_points, train.angles_deg)));
+  return out;
+}
+
+void print(const char* name, const OursAndOpenCv& r) {
+  std::cout << name << ": ours " << r.ours.correct << "/" << r.ours.accepted
+            << " correct (precision " << r.ours.precision() << ", recall " << r.ours.recall()
+            << " of " << r.ours.matchable << "); OpenCV " << r.opencv.correct << "/"
+            << r.opencv.accepted << " (precision " << r.opencv.precision() << ", recall "
+            << r.opencv.recall() << ")\n";
+}
+
+// Margins against OpenCV's own figure on the same input: 3 points of precision and
+// 15 % of its correct matches. The descriptors differ only in the image they sample
+// (ours blurred to sigma = 2, the keypoint's scale; OpenCV samples its first layer,
+// blurred to 1.6, for any keypoint of octave 0) and OpenCV's rounding to bytes.
+// Measured (ours / OpenCV correct, precision): graffiti 160 / 176, 0.315 / 0.332;
+// swing 60->63 280 / 278, 0.826 / 0.827; swing 150->153 165 / 162, 0.655 / 0.675.
+// The less blurred image helps OpenCV a little under graffiti's strong viewpoint
+// change; the margins hold that gap (0.91x, -1.7 points) and catch a real defect,
+// which costs far more (an upright descriptor: half the correct matches).
+void expect_not_worse_than_opencv(const OursAndOpenCv& r) {
+  EXPECT_GE(r.ours.precision(), r.opencv.precision() - 0.03);
+  EXPECT_GE(static_cast<double>(r.ours.correct), 0.85 * static_cast<double>(r.opencv.correct));
+}
+
+TEST(Descriptors, GraffitiWithGroundTruthHomographyAsGoodAsOpenCv) {
+  const fs::path dir = datasets_dir() / "opencv_samples" / "homography";
+  const cv::Mat graf1 = read_gray_image(dir / "graf1.png");
+  const cv::Mat graf3 = read_gray_image(dir / "graf3.png");
+  cv::FileStorage storage((dir / "H1to3p.xml").string(), cv::FileStorage::READ);
+  cv::Mat H;
+  storage.getFirstTopLevelNode() >> H;
+  ASSERT_EQ(H.rows, 3);
+  H.convertTo(H, CV_64F);
+  const std::vector<cv::Point2f> query = to_points(detect_locally_maximal(graf1));
+  const std::vector<cv::Point2f> train = to_points(detect_locally_maximal(graf3));
+  std::vector<cv::Point2f> truth;
+  cv::perspectiveTransform(query, truth, H);
+  const OursAndOpenCv r = compare_with_opencv(graf1, query, graf3, train, truth);
+  print("graf1 -> graf3", r);
+  expect_not_worse_than_opencv(r);
+  EXPECT_GT(r.ours.correct, 50);  // a 40 deg viewpoint change at a fixed scale: few, but some
+}
+
+TEST(Descriptors, SwingSampleFramesWithPosesAndStereoDepthAsGoodAsOpenCv) {
+  const StereoSequence swing =
+      kitti_layout_sequence("swing_sample", shared_datasets_dir() / "swing_sample", 64);
+  ASSERT_TRUE(swing.T_world_left.has_value());
+  StereoMatchParams matching;
+  matching.reference = StereoSide::kLeft;
+  // Frames 3 apart: a few degrees of swing, so that neither descriptor has it easy.
+  for (const std::size_t first : {std::size_t{60}, std::size_t{150}}) {
+    const std::size_t second = first + 3;
+    const auto [left1, right1] = swing.load(first);
+    const auto [left2, right2] = swing.load(second);
+    const std::vector<Corner> corners1 = detect_locally_maximal(left1);
+    const std::vector<StereoMatch> stereo = match_stereo(left1, right1, corners1, matching);
+    const Eigen::Isometry3d T_2_1 =
+        (*swing.T_world_left)[second].inverse() * (*swing.T_world_left)[first];
+    std::vector<cv::Point2f> query;
+    std::vector<cv::Point2f> truth;
+    for (const StereoMatch& m : stereo) {
+      if (!m.ok() || !(m.disparity > 0.0)) continue;
+      const Eigen::Vector3d p2 =
+          T_2_1 * triangulate_rectified(swing.rig, m.pixel.x(), m.pixel.y(), m.disparity);
+      const Eigen::Vector3d uvd = project_rectified(swing.rig, p2);
+      query.emplace_back(static_cast<float>(m.pixel.x()), static_cast<float>(m.pixel.y()));
+      truth.emplace_back(static_cast<float>(uvd.x()), static_cast<float>(uvd.y()));
+    }
+    const std::vector<cv::Point2f> train = to_points(detect_locally_maximal(left2));
+    const OursAndOpenCv r = compare_with_opencv(left1, query, left2, train, truth);
+    print(("swing " + std::to_string(first) + " -> " + std::to_string(second)).c_str(), r);
+    expect_not_worse_than_opencv(r);
+    EXPECT_GT(r.ours.recall(), 0.3);
+  }
 }
 
 }  // namespace
