@@ -276,13 +276,15 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
   }
 
   // --- New windows (Steps 3-6) -------------------------------------------------------
-  if (landmarks_.size() >= config_.max_landmarks || config_.max_new_per_view <= 0) return;
+  const int wanted = std::min(config_.max_new_per_view,
+                              config_.target_landmarks_per_view - static_cast<int>(accepted.size()));
+  if (landmarks_.size() >= config_.max_landmarks || wanted <= 0) return;
   pose = filter_.platform_mean();
   std::vector<vision::Corner> corners = vision::detect_shi_tomasi(view.left, config_.corners);
   std::vector<cv::Point2f> points;
   const double spacing = config_.corners.min_distance;
   for (const vision::Corner& c : corners) {
-    if (static_cast<int>(points.size()) >= config_.max_new_per_view) break;
+    if (static_cast<int>(points.size()) >= wanted) break;
     const Eigen::Vector2d p(c.x, c.y);
     bool free = true;
     for (const Eigen::Vector2d& q : occupied) {

@@ -83,6 +83,10 @@ struct KoalaSlamConfig {
   /// Feature windows (eqs. 8.8, 8.9): 7x7 G, lambda, minimum spacing.
   vision::ShiTomasiParams corners{7, 150.0, 20.0, 0, 34};
   int max_new_per_view = 10;
+  /// New windows only while a view re-observes fewer landmarks than this: a view that
+  /// already localises well gets no new ones (and skips the corner measure, the front
+  /// end's largest cost).
+  int target_landmarks_per_view = 20;
   std::size_t max_landmarks = 400;
 
   /// Left -> right correspondence: pyramidal affine KLT with the right -> left cross-check.
