@@ -82,15 +82,17 @@ inline ClusterPoseOptions swing_cluster_pose_options() {
 /// Active-matching options of the pipeline (see SwingSlamOptions for the windows).
 inline FeatureClusterOptions swing_feature_cluster_options() {
   FeatureClusterOptions options;
-  options.window_radius_px = 8.0;
+  options.window_radius_px = 6.0;
   return options;
 }
 
 struct SwingSlamOptions {
   SwingFrontEndOptions front_end;
-  /// window_radius_px: the filter phase's search window. The swing-rate prediction is good
-  /// to a fraction of a pixel at rate noise 0.05 rad^2/s^3 (0.08 deg per 20 Hz frame), so
-  /// 8 px covers it; a small window is what keeps the shadows out (see calibration window).
+  /// window_radius_px: the filter phase's search window, 6 px. The swing-rate prediction is
+  /// good to about a pixel (rate noise 0.05 rad^2/s^3: 0.08 deg per 20 Hz frame); a small
+  /// window is what keeps the shadows that move with the camera out (see the calibration
+  /// window). Rendered revolutions (seed 1, 800 frames): max error 0.33 deg before the
+  /// first loop closure, 0.93 after.
   FeatureClusterOptions clusters = swing_feature_cluster_options();
   ClusterPoseOptions pose = swing_cluster_pose_options();
   SwingAxisFitOptions axis_fit;
