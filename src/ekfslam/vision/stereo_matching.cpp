@@ -8,6 +8,10 @@
 #include <limits>
 #include <stdexcept>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace ekfslam::vision {
 namespace {
 
@@ -76,17 +80,42 @@ void score_row(const cv::Mat& image, int v, int first_column, int last_column, i
   }
   const int count = last_column - first_column + 1;
   const auto candidates = static_cast<std::size_t>(count);
-  scores.assign(candidates, 0.0F);
+  scores.resize(candidates);
   float* cross = scores.data();  // the cross terms first, divided in place below
-  int i = 0;
-  for (int dy = 0; dy < side; ++dy) {
-    const float* band_row = band.data() + static_cast<std::size_t>(dy) * width;
-    for (int dx = 0; dx < side; ++dx) {
-      const float weight = patch.centred[static_cast<std::size_t>(i++)];
-      const float* shifted = band_row + dx;
-      for (std::size_t k = 0; k < candidates; ++k) cross[k] += weight * shifted[k];
+  // Each candidate sums its n products in patch order (the plain loop's sums); blocks
+  // of 8 candidates keep their sums in registers across the n patch pixels.
+  std::array<const float*, kMaxPatch> pixel_row{};  // band row of patch pixel i, + dx
+  for (int dy = 0, i = 0; dy < side; ++dy) {
+    for (int dx = 0; dx < side; ++dx, ++i) {
+      pixel_row[static_cast<std::size_t>(i)] =
+          band.data() + static_cast<std::size_t>(dy) * width + static_cast<std::size_t>(dx);
     }
   }
+  const float* weights = patch.centred.data();
+  std::size_t k = 0;
+#if defined(__SSE2__)
+  for (; k + 8 <= candidates; k += 8) {
+    __m128 low = _mm_setzero_ps();
+    __m128 high = _mm_setzero_ps();
+    for (int i = 0; i < n; ++i) {
+      const __m128 weight = _mm_set1_ps(weights[i]);
+      const float* shifted = pixel_row[static_cast<std::size_t>(i)] + k;
+      low = _mm_add_ps(low, _mm_mul_ps(weight, _mm_loadu_ps(shifted)));
+      high = _mm_add_ps(high, _mm_mul_ps(weight, _mm_loadu_ps(shifted + 4)));
+    }
+    _mm_storeu_ps(cross + k, low);
+    _mm_storeu_ps(cross + k + 4, high);
+  }
+#endif
+  for (; k < candidates; ++k) {
+    float sum = 0.0F;
+    for (int i = 0; i < n; ++i) sum += weights[i] * pixel_row[static_cast<std::size_t>(i)][k];
+    cross[k] = sum;
+  }
+  // Sliding sums (a serial recurrence, cheap), then the normalisation, whose square
+  // root and division per candidate vectorise once they are a separate loop.
+  thread_local std::vector<float> variance_n;
+  variance_n.resize(candidates);
   float window_sum = 0.0F;
   float window_sum_sq = 0.0F;
   for (int c = 0; c < side; ++c) {
@@ -94,16 +123,36 @@ void score_row(const cv::Mat& image, int v, int first_column, int last_column, i
     window_sum_sq += column_sum_sq[static_cast<std::size_t>(c)];
   }
   const float inv_n = 1.0F / static_cast<float>(n);
-  for (int k = 0; k < count; ++k) {
-    if (k > 0) {
-      window_sum += column_sum[static_cast<std::size_t>(k + side - 1)] -
-                    column_sum[static_cast<std::size_t>(k - 1)];
-      window_sum_sq += column_sum_sq[static_cast<std::size_t>(k + side - 1)] -
-                       column_sum_sq[static_cast<std::size_t>(k - 1)];
+  for (int c = 0; c < count; ++c) {
+    if (c > 0) {
+      window_sum += column_sum[static_cast<std::size_t>(c + side - 1)] -
+                    column_sum[static_cast<std::size_t>(c - 1)];
+      window_sum_sq += column_sum_sq[static_cast<std::size_t>(c + side - 1)] -
+                       column_sum_sq[static_cast<std::size_t>(c - 1)];
     }
-    const float variance_n = std::max(0.0F, window_sum_sq - window_sum * window_sum * inv_n);
-    const float denominator = patch.norm * std::sqrt(variance_n);
-    cross[k] = denominator > 1e-3F ? cross[k] / denominator : 0.0F;
+    variance_n[static_cast<std::size_t>(c)] = window_sum_sq - window_sum * window_sum * inv_n;
+  }
+  float* const variance = variance_n.data();
+  const float norm = patch.norm;
+  k = 0;
+#if defined(__SSE2__)
+  // (std::sqrt keeps errno semantics, a branch that stops the compiler vectorising)
+  const __m128 v_norm = _mm_set1_ps(norm);
+  const __m128 smallest = _mm_set1_ps(1e-3F);
+  const __m128 ones = _mm_set1_ps(1.0F);
+  for (; k + 4 <= candidates; k += 4) {
+    const __m128 denominator =
+        _mm_mul_ps(v_norm, _mm_sqrt_ps(_mm_max_ps(_mm_setzero_ps(), _mm_loadu_ps(variance + k))));
+    const __m128 defined = _mm_cmpgt_ps(denominator, smallest);
+    const __m128 safe = _mm_or_ps(_mm_and_ps(defined, denominator), _mm_andnot_ps(defined, ones));
+    _mm_storeu_ps(cross + k, _mm_and_ps(defined, _mm_div_ps(_mm_loadu_ps(cross + k), safe)));
+  }
+#endif
+  for (; k < candidates; ++k) {
+    const float denominator = norm * std::sqrt(std::max(0.0F, variance[k]));
+    const bool defined = denominator > 1e-3F;
+    const float quotient = cross[k] / (defined ? denominator : 1.0F);
+    cross[k] = defined ? quotient : 0.0F;
   }
 }
 
