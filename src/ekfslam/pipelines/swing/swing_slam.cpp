@@ -192,7 +192,7 @@ std::vector<ClusterMeasurement> SwingSlamRunner::measure(const FrameFeatures& fe
     m.pose = estimate_cluster_pose(m.matches.matches, options_.pose, z, r);
     if (!m.pose.valid) continue;
     m.well_tracked = well_tracked(cluster, m.pose);
-    if (std::getenv("EKFSLAM_SWING_DEBUG")) {
+    if (std::getenv("EKFSLAM_SWING_DEBUG")) {  // per-cluster pose figures, for tuning
       fmt::print(stderr,
                  "  cluster {} size {} in-image {} matches {} inliers {} res {:.4f} it {}\n", k,
                  cluster.size(), m.matches.predicted_in_image, m.matches.matches.size(),
