@@ -11,11 +11,10 @@
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <stdexcept>
 #include <string>
-
-#include <opencv2/core.hpp>
 
 #include "commands.hpp"
 #include "ekfslam/eval/trajectory_metrics.hpp"
@@ -59,7 +58,8 @@ void write_map_csv(const fs::path& file, const std::vector<pipelines::KoalaLandm
   }
 }
 
-Trajectory to_trajectory(const std::vector<double>& times, const std::vector<Eigen::Vector3d>& poses) {
+Trajectory to_trajectory(const std::vector<double>& times,
+                         const std::vector<Eigen::Vector3d>& poses) {
   std::vector<PlanarStampedPose> rows;
   for (std::size_t k = 0; k < poses.size(); ++k) {
     rows.push_back({times[k], poses[k].x(), poses[k].y(), poses[k].z()});
@@ -95,22 +95,30 @@ plot::Figure map_figure(const pipelines::KoalaResult& result, const sim::KoalaAr
   }
   std::vector<Eigen::Vector2d> ideal{result.poses.front().head<2>()};
   for (const auto& w : result.waypoints) ideal.push_back(w);
-  ax.line(ideal, {.color = plot::Color{0, 170, 0}, .stroke_width = 2.0, .label = "ideal path (waypoints)"});
-  ax.scatter(std::span<const Eigen::Vector2d>(ideal).subspan(1),
-             {.color = plot::Color{0, 170, 0}, .label = "waypoints", .marker = plot::Marker::kSquare,
-              .marker_size = 8.0});
+  ax.line(
+      ideal,
+      {.color = plot::Color{0, 170, 0}, .stroke_width = 2.0, .label = "ideal path (waypoints)"});
+  ax.scatter(std::span<const Eigen::Vector2d>(ideal).subspan(1), {.color = plot::Color{0, 170, 0},
+                                                                  .label = "waypoints",
+                                                                  .marker = plot::Marker::kSquare,
+                                                                  .marker_size = 8.0});
   if (!result.true_poses.empty()) {
     std::vector<Eigen::Vector2d> path;
     for (const auto& p : result.true_poses) path.push_back(p.head<2>());
-    ax.line(path, {.color = plot::Color{90, 90, 90}, .stroke_width = 1.2, .dash = "5,3",
+    ax.line(path, {.color = plot::Color{90, 90, 90},
+                   .stroke_width = 1.2,
+                   .dash = "5,3",
                    .label = "true path"});
   }
   std::vector<Eigen::Vector2d> estimate;
   for (const auto& p : result.poses) estimate.push_back(p.head<2>());
-  ax.line(estimate, {.color = plot::Color{31, 119, 180}, .stroke_width = 1.5, .label = "estimated path"});
+  ax.line(estimate,
+          {.color = plot::Color{31, 119, 180}, .stroke_width = 1.5, .label = "estimated path"});
   ax.scatter(std::span<const Eigen::Vector2d>(estimate).first(1),
-             {.color = plot::Color{80, 200, 230}, .label = "start pose",
-              .marker = plot::Marker::kTriangle, .marker_size = 12.0});
+             {.color = plot::Color{80, 200, 230},
+              .label = "start pose",
+              .marker = plot::Marker::kTriangle,
+              .marker_size = 12.0});
   std::vector<Eigen::Vector2d> means, truths;
   std::vector<Eigen::Matrix2d> covariances;
   for (const auto& l : result.landmarks) {
@@ -119,13 +127,18 @@ plot::Figure map_figure(const pipelines::KoalaResult& result, const sim::KoalaAr
     if (l.truth) truths.push_back(l.truth->head<2>());
   }
   if (!truths.empty()) {
-    ax.scatter(truths, {.color = plot::Color{0, 0, 0}, .label = "true landmark",
-                        .marker = plot::Marker::kCircle, .marker_size = 6.0, .marker_filled = false});
+    ax.scatter(truths, {.color = plot::Color{0, 0, 0},
+                        .label = "true landmark",
+                        .marker = plot::Marker::kCircle,
+                        .marker_size = 6.0,
+                        .marker_filled = false});
   }
-  ax.ellipses(means, covariances, 3.0, {.color = plot::Color{214, 39, 40}, .stroke_width = 0.8,
-                                         .label = "3-sigma"});
-  ax.scatter(means, {.color = plot::Color{214, 39, 40}, .label = "estimated landmark",
-                     .marker = plot::Marker::kCross, .marker_size = 7.0});
+  ax.ellipses(means, covariances, 3.0,
+              {.color = plot::Color{214, 39, 40}, .stroke_width = 0.8, .label = "3-sigma"});
+  ax.scatter(means, {.color = plot::Color{214, 39, 40},
+                     .label = "estimated landmark",
+                     .marker = plot::Marker::kCross,
+                     .marker_size = 7.0});
   ax.set_xlim(-1.6, 1.6).set_ylim(-1.6, 1.6);
   return figure;
 }
@@ -165,8 +178,8 @@ void run_koala(const KoalaOptions& options) {
       sim_source != nullptr ? sim_source->head()
                             : dynamic_cast<pipelines::KoalaSequenceSource&>(*source).head();
   pipelines::KoalaSlamConfig config;
-  const std::size_t total = std::min(source->step_count(),
-                                     options.max_steps > 0 ? options.max_steps : source->step_count());
+  const std::size_t total = std::min(
+      source->step_count(), options.max_steps > 0 ? options.max_steps : source->step_count());
   fmt::print(stderr, "koala: {}, {} steps x {} views\n", name, total, 3);
   const auto progress = [](std::size_t k, std::size_t count, const pipelines::KoalaStepStats& s) {
     fmt::print(stderr,
@@ -183,7 +196,9 @@ void run_koala(const KoalaOptions& options) {
     Eigen::Vector3d initial_pose() const override { return inner.initial_pose(); }
     std::vector<Eigen::Vector2d> waypoints() const override { return inner.waypoints(); }
     pipelines::KoalaStepInput step(std::size_t k) override { return inner.step(k); }
-    std::optional<Eigen::Vector3d> true_pose(std::size_t k) const override { return inner.true_pose(k); }
+    std::optional<Eigen::Vector3d> true_pose(std::size_t k) const override {
+      return inner.true_pose(k);
+    }
     std::optional<Eigen::Vector3d> surface_point(std::size_t k, std::size_t v,
                                                  const Eigen::Vector2d& p) const override {
       return inner.surface_point(k, v, p);
@@ -221,25 +236,29 @@ void run_koala(const KoalaOptions& options) {
              result.landmarks.size(), evaluation.landmarks_with_truth);
   if (evaluation.landmarks_with_truth > 0) {
     fmt::print("  landmark RMSE     {:.4f} m 3D, {:.4f} m in x-y (filter sigma RMS {:.4f} m)\n",
-               evaluation.landmark_rmse, evaluation.landmark_rmse_xy, evaluation.landmark_sigma_rms);
+               evaluation.landmark_rmse, evaluation.landmark_rmse_xy,
+               evaluation.landmark_sigma_rms);
   }
   if (evaluation.has_truth) {
     fmt::print("  path ATE RMSE     {:.4f} m (no alignment; filter sigma RMS {:.4f} m)\n",
                evaluation.ate_rmse, evaluation.position_sigma_rms);
   }
-  fmt::print("  re-observations   {} updates, {} gated out; new windows {}, cross-check passed {} "
-             "({:.1f} %)\n",
-             evaluation.reobserved, evaluation.gated_out, evaluation.candidates,
-             evaluation.cross_check_passed, 100.0 * evaluation.cross_check_share);
-  fmt::print("  stereo failures   {} dissimilar, {} round trip, {} ambiguous, {} centre check, {} "
-             "other; {} bad triangulations\n",
-             evaluation.stereo_dissimilar, evaluation.stereo_round_trip, evaluation.stereo_ambiguous,
-             evaluation.centre_check_failed, evaluation.stereo_other, evaluation.bad_triangulation);
-  fmt::print("  pipeline          {:.1f} ms CPU per step ({:.1f} ms max; wall {:.1f} ms), robot motion "
-             "{:.2f} s per step: {:.1f}x real time on one core (wall: {:.1f}x)\n",
-             1e3 * evaluation.cpu_seconds_per_step, 1e3 * evaluation.max_cpu_seconds_per_step,
-             1e3 * evaluation.seconds_per_step, evaluation.motion_seconds_per_step,
-             evaluation.real_time_factor, evaluation.wall_real_time_factor);
+  fmt::print(
+      "  re-observations   {} updates, {} gated out; new windows {}, cross-check passed {} "
+      "({:.1f} %)\n",
+      evaluation.reobserved, evaluation.gated_out, evaluation.candidates,
+      evaluation.cross_check_passed, 100.0 * evaluation.cross_check_share);
+  fmt::print(
+      "  stereo failures   {} dissimilar, {} round trip, {} ambiguous, {} centre check, {} "
+      "other; {} bad triangulations\n",
+      evaluation.stereo_dissimilar, evaluation.stereo_round_trip, evaluation.stereo_ambiguous,
+      evaluation.centre_check_failed, evaluation.stereo_other, evaluation.bad_triangulation);
+  fmt::print(
+      "  pipeline          {:.1f} ms CPU per step ({:.1f} ms max; wall {:.1f} ms), robot motion "
+      "{:.2f} s per step: {:.1f}x real time on one core (wall: {:.1f}x)\n",
+      1e3 * evaluation.cpu_seconds_per_step, 1e3 * evaluation.max_cpu_seconds_per_step,
+      1e3 * evaluation.seconds_per_step, evaluation.motion_seconds_per_step,
+      evaluation.real_time_factor, evaluation.wall_real_time_factor);
   fmt::print("  wrote {}/{{map.csv, trajectory.tum{}, summary.json, map.svg{}}}\n", options.out,
              result.true_poses.empty() ? "" : ", groundtruth.tum", png ? ", map.png" : "");
 }

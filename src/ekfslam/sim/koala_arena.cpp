@@ -96,8 +96,8 @@ KoalaArena KoalaArena::generate(const KoalaArenaConfig& config) {
   while (static_cast<int>(arena.boxes_.size()) < config.box_count) {
     if (++attempts > 20000) throw std::invalid_argument("KoalaArena: cannot place the boxes");
     ArenaBox box;
-    box.size = Eigen::Vector3d(0.12 + 0.22 * unit(rng), 0.12 + 0.22 * unit(rng),
-                               0.12 + 0.33 * unit(rng));
+    box.size =
+        Eigen::Vector3d(0.12 + 0.22 * unit(rng), 0.12 + 0.22 * unit(rng), 0.12 + 0.33 * unit(rng));
     box.centre = Eigen::Vector2d(-reach + 2 * reach * unit(rng), -reach + 2 * reach * unit(rng));
     box.yaw = std::numbers::pi * (unit(rng) - 0.5);
     box.texture_seed = static_cast<std::uint32_t>(rng());
@@ -109,7 +109,8 @@ KoalaArena KoalaArena::generate(const KoalaArenaConfig& config) {
     }
     for (const ArenaBox& other : arena.boxes_) {
       if (!clear) break;
-      clear = (other.centre - box.centre).norm() > radius + 0.5 * other.size.head<2>().norm() + 0.05;
+      clear =
+          (other.centre - box.centre).norm() > radius + 0.5 * other.size.head<2>().norm() + 0.05;
     }
     if (clear) {
       arena.boxes_.push_back(box);
@@ -177,7 +178,8 @@ std::optional<RayHit> KoalaArena::cast(const Eigen::Vector3d& origin,
     intensity = plain_wall_texture(u + 7.0 * w, p.z());
     for (const ArenaPoster& poster : posters_) {
       if (poster.wall != w) continue;
-      if (std::abs(u - poster.u) <= poster.width / 2 && std::abs(p.z() - poster.z) <= poster.height / 2) {
+      if (std::abs(u - poster.u) <= poster.width / 2 &&
+          std::abs(p.z() - poster.z) <= poster.height / 2) {
         intensity = rich_texture(u, p.z(), poster.texture_seed);
       }
     }
@@ -216,7 +218,8 @@ std::optional<RayHit> KoalaArena::cast(const Eigen::Vector3d& origin,
     const Eigen::Vector3d q = o + t_near * v;
     const bool positive = v(face_axis) < 0.0;
     const std::uint32_t face_seed =
-        box.texture_seed + 0x9E3779B9U * static_cast<std::uint32_t>(2 * face_axis + (positive ? 1 : 0));
+        box.texture_seed +
+        0x9E3779B9U * static_cast<std::uint32_t>(2 * face_axis + (positive ? 1 : 0));
     float value = 0.0F;
     float shade = 1.0F;
     if (face_axis == 0) {
@@ -277,20 +280,20 @@ std::vector<KoalaMotion> plan_koala_motion(const Eigen::Vector3d& initial_pose,
     m.waypoint = waypoint;
     const Eigen::Matrix2d cov = config.encoder_noise.covariance(arc);
     const double heading_std = config.heading_std_per_metre * std::abs(arc(0));
-    m.odometry_arc = arc + Eigen::Vector2d(std::sqrt(cov(0, 0)) * normal(rng),
-                                           std::sqrt(cov(1, 1) + heading_std * heading_std) *
-                                               normal(rng));
+    m.odometry_arc =
+        arc + Eigen::Vector2d(std::sqrt(cov(0, 0)) * normal(rng),
+                              std::sqrt(cov(1, 1) + heading_std * heading_std) * normal(rng));
     // Encoder readings that give the odometry arc through eqs. 8.2, 8.3.
     const double r = config.wheels.wheel_radius;
     const double b = config.wheels.wheel_base;
     m.wheel_rotations = Eigen::Vector2d((m.odometry_arc(0) - m.odometry_arc(1) * b / 2) / r,
                                         (m.odometry_arc(0) + m.odometry_arc(1) * b / 2) / r);
-    m.odometry_arc = models::arc_from_wheel_rotations(m.wheel_rotations(0), m.wheel_rotations(1),
-                                                      config.wheels);
+    m.odometry_arc =
+        models::arc_from_wheel_rotations(m.wheel_rotations(0), m.wheel_rotations(1), config.wheels);
     pose = model.predict(pose, arc);
     m.true_pose = pose;
-    m.duration = std::abs(arc(0)) / config.translation_speed +
-                 std::abs(arc(1)) / config.rotation_speed;
+    m.duration =
+        std::abs(arc(0)) / config.translation_speed + std::abs(arc(1)) / config.rotation_speed;
     motions.push_back(m);
   };
   for (std::size_t w = 0; w < waypoints.size(); ++w) {
@@ -298,7 +301,8 @@ std::vector<KoalaMotion> plan_koala_motion(const Eigen::Vector3d& initial_pose,
     const double distance = delta.norm();
     if (distance < 1e-9) continue;
     const double turn = wrap_angle(std::atan2(delta.y(), delta.x()) - pose(2));
-    const int rotations = static_cast<int>(std::ceil(std::abs(turn) / config.max_rotation_step - 1e-9));
+    const int rotations =
+        static_cast<int>(std::ceil(std::abs(turn) / config.max_rotation_step - 1e-9));
     for (int k = 0; k < rotations; ++k) move({0.0, turn / rotations}, static_cast<int>(w));
     const int translations = static_cast<int>(std::ceil(distance / config.translation_step - 1e-9));
     for (int k = 0; k < translations; ++k) {

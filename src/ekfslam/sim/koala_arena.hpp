@@ -15,8 +15,8 @@
 
 #include <Eigen/Core>
 #include <cstdint>
-#include <optional>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -103,7 +103,7 @@ float rich_texture(double u, double v, std::uint32_t seed);
 struct KoalaRobotConfig {
   /// KOALA's wheels (radius, track width) for eqs. 8.2, 8.3.
   models::WheelGeometry wheels{0.04, 0.30};
-  double translation_step = 0.10;        ///< m per move (Step 2)
+  double translation_step = 0.10;                 ///< m per move (Step 2)
   double max_rotation_step = 0.7853981633974483;  ///< rad per move (45 deg)
   /// Encoder error per unit displacement and rotation (section 8.2).
   models::DiffDriveNoise encoder_noise{0.02, 0.02};
@@ -111,7 +111,7 @@ struct KoalaRobotConfig {
   double heading_std_per_metre = 0.005;
   /// Motion speeds that define real time: KOALA's rated top speed is 0.6 m/s; a lab
   /// robot mapping with a camera drives slower.
-  double translation_speed = 0.2;            ///< m/s
+  double translation_speed = 0.2;              ///< m/s
   double rotation_speed = 0.7853981633974483;  ///< rad/s (45 deg/s)
 };
 
@@ -120,11 +120,11 @@ struct KoalaHeadConfig {
   double focal_length = 500.0;  ///< px (a 65 deg horizontal field of view at 640 px)
   int width = 640;
   int height = 480;
-  double tilt = -0.15;            ///< rad, looking slightly down at the grid
-  double fixation_distance = 1.0;  ///< m, the vergence of both cameras
+  double tilt = -0.15;                    ///< rad, looking slightly down at the grid
+  double fixation_distance = 1.0;         ///< m, the vergence of both cameras
   double pan_angle = 0.7853981633974483;  ///< theta of Algorithm 8.1 (45 deg)
-  double image_noise_sigma = 1.0;  ///< grey levels of sensor noise (0: none)
-  int supersample = 1;             ///< rays per pixel side (1: one ray per pixel)
+  double image_noise_sigma = 1.0;         ///< grey levels of sensor noise (0: none)
+  int supersample = 1;                    ///< rays per pixel side (1: one ray per pixel)
 
   vision::PinholeCamera camera() const;
   vision::ActiveHead head() const;
@@ -134,12 +134,12 @@ struct KoalaHeadConfig {
 
 /// One motion of the robot: what it was told, what it did, what its encoders said.
 struct KoalaMotion {
-  Eigen::Vector2d true_arc = Eigen::Vector2d::Zero();        ///< (s, theta)
+  Eigen::Vector2d true_arc = Eigen::Vector2d::Zero();         ///< (s, theta)
   Eigen::Vector2d wheel_rotations = Eigen::Vector2d::Zero();  ///< encoder (left, right), rad
   Eigen::Vector2d odometry_arc = Eigen::Vector2d::Zero();     ///< from the encoders (8.2, 8.3)
   Eigen::Vector3d true_pose = Eigen::Vector3d::Zero();        ///< after the motion
-  double duration = 0.0;  ///< s at the configured speeds
-  int waypoint = 0;       ///< index of the waypoint being driven to
+  double duration = 0.0;                                      ///< s at the configured speeds
+  int waypoint = 0;  ///< index of the waypoint being driven to
 };
 
 /// Rotate-then-translate through the waypoints in steps of at most translation_step and

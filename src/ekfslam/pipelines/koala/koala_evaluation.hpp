@@ -13,14 +13,14 @@ namespace ekfslam::pipelines {
 
 struct KoalaEvaluation {
   bool has_truth = false;
-  double ate_rmse = 0.0;            ///< m, positions after every step (and the start)
+  double ate_rmse = 0.0;  ///< m, positions after every step (and the start)
   double ate_max = 0.0;
   double position_sigma_rms = 0.0;  ///< m, sqrt(mean trace of the x-y covariance)
   double heading_error_rms = 0.0;   ///< rad
   std::size_t landmarks = 0;
   std::size_t landmarks_with_truth = 0;
-  double landmark_rmse = 0.0;       ///< m, 3D
-  double landmark_rmse_xy = 0.0;    ///< m, in the floor plane (the paper's Table 8.1)
+  double landmark_rmse = 0.0;     ///< m, 3D
+  double landmark_rmse_xy = 0.0;  ///< m, in the floor plane (the paper's Table 8.1)
   double landmark_max_error = 0.0;
   double landmark_sigma_rms = 0.0;  ///< m, sqrt(mean trace of the 3x3 covariance)
   double landmark_nees_mean = 0.0;  ///< 3 expected for a consistent filter
@@ -43,8 +43,8 @@ struct KoalaEvaluation {
   double max_seconds_per_step = 0.0;  ///< wall
   double max_cpu_seconds_per_step = 0.0;
   double motion_seconds_per_step = 0.0;
-  double real_time_factor = 0.0;      ///< motion time / pipeline CPU time
-  double wall_real_time_factor = 0.0; ///< motion time / pipeline wall time
+  double real_time_factor = 0.0;       ///< motion time / pipeline CPU time
+  double wall_real_time_factor = 0.0;  ///< motion time / pipeline wall time
 };
 
 KoalaEvaluation evaluate_koala(const KoalaResult& result);

@@ -3,8 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <stdexcept>
 #include <ctime>
+#include <stdexcept>
 
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/core/chi_square.hpp"
@@ -184,9 +184,9 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
   // --- Re-observation of known landmarks -------------------------------------------
   Eigen::Vector3d pose = filter_.platform_mean();
   const Eigen::Matrix2d R_pose = rotation_2d(pose(2));
-  const Eigen::Vector3d camera_world(
-      pose(0) + (R_pose * left_pose.centre.head<2>())(0),
-      pose(1) + (R_pose * left_pose.centre.head<2>())(1), left_pose.centre.z());
+  const Eigen::Vector3d camera_world(pose(0) + (R_pose * left_pose.centre.head<2>())(0),
+                                     pose(1) + (R_pose * left_pose.centre.head<2>())(1),
+                                     left_pose.centre.z());
   struct Attempt {
     Landmark* landmark;
     Eigen::Vector3d z_predicted;
@@ -218,9 +218,9 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
     const int cy = static_cast<int>(std::lround(left_pixel.y()));
     const vision::KltPyramid current =
         track_tracker_.make_pyramid(crop_window(view.left, cx, cy, r));
-    const std::vector<cv::Point2f> centre{cv::Point2f(static_cast<float>(r), static_cast<float>(r))};
-    const std::vector<cv::Point2f> guess{
-        to_cv(left_pixel - Eigen::Vector2d(cx - r, cy - r))};
+    const std::vector<cv::Point2f> centre{
+        cv::Point2f(static_cast<float>(r), static_cast<float>(r))};
+    const std::vector<cv::Point2f> guess{to_cv(left_pixel - Eigen::Vector2d(cx - r, cy - r))};
     const vision::Track track = track_tracker_.track(landmark->window, current, centre, &guess)[0];
     if (!track.ok()) continue;
     const Eigen::Vector2d tracked = to_eigen(track.point) + Eigen::Vector2d(cx - r, cy - r);
@@ -276,8 +276,8 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
   }
 
   // --- New windows (Steps 3-6) -------------------------------------------------------
-  const int wanted = std::min(config_.max_new_per_view,
-                              config_.target_landmarks_per_view - static_cast<int>(accepted.size()));
+  const int wanted = std::min(config_.max_new_per_view, config_.target_landmarks_per_view -
+                                                            static_cast<int>(accepted.size()));
   if (landmarks_.size() >= config_.max_landmarks || wanted <= 0) return;
   pose = filter_.platform_mean();
   std::vector<vision::Corner> corners = vision::detect_shi_tomasi(view.left, config_.corners);
@@ -348,8 +348,8 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
   // edge between the views) matches at one side's disparity; the other side's small
   // window then slides to its own. Run on crops around the window and the match.
   const int check_radius = 16;
-  const std::vector<cv::Point2f> offsets{{0.0F, 0.0F}, {5.0F, 0.0F}, {-5.0F, 0.0F},
-                                         {0.0F, 5.0F}, {0.0F, -5.0F}};
+  const std::vector<cv::Point2f> offsets{
+      {0.0F, 0.0F}, {5.0F, 0.0F}, {-5.0F, 0.0F}, {0.0F, 5.0F}, {0.0F, -5.0F}};
   for (std::size_t i = 0; i < points.size(); ++i) {
     if (!converged[i] || ambiguous[i]) continue;
     const int lx = static_cast<int>(std::lround(points[i].x));
@@ -400,8 +400,8 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
     }
     ++stats.cross_check_passed;
     const Eigen::Vector2d left_pixel = to_eigen(points[i]);
-    const vision::HeadTriangulation t = head_.triangulate(
-        view.angles, left_pixel, to_eigen(stereo[i].point), config_.pixel_sigma);
+    const vision::HeadTriangulation t =
+        head_.triangulate(view.angles, left_pixel, to_eigen(stereo[i].point), config_.pixel_sigma);
     if (!t.midpoint.in_front || t.midpoint.near_parallel ||
         t.midpoint.segment_length > config_.max_ray_miss) {
       ++stats.bad_triangulation;
@@ -421,9 +421,9 @@ void KoalaSlam::process_view(std::size_t view_index, const KoalaView& view,
     const int cy = static_cast<int>(std::lround(left_pixel.y()));
     landmark->window = track_tracker_.make_pyramid(crop_window(view.left, cx, cy, r));
     const Eigen::Matrix2d R_now = rotation_2d(pose(2));
-    landmark->first_camera_world = Eigen::Vector3d(pose(0) + (R_now * left_pose.centre.head<2>())(0),
-                                                   pose(1) + (R_now * left_pose.centre.head<2>())(1),
-                                                   left_pose.centre.z());
+    landmark->first_camera_world =
+        Eigen::Vector3d(pose(0) + (R_now * left_pose.centre.head<2>())(0),
+                        pose(1) + (R_now * left_pose.centre.head<2>())(1), left_pose.centre.z());
     landmark->first_distance = (mean - landmark->first_camera_world).norm();
     landmark->first_step = step_;
     if (truth) landmark->truth = truth(view_index, left_pixel);
@@ -463,7 +463,7 @@ KoalaResult run_koala_slam(
   for (std::size_t k = 0; k < count; ++k) {
     const KoalaStepInput input = source.step(k);
     const KoalaSlam::TruthFunction truth = [&source, k](std::size_t view,
-                                                         const Eigen::Vector2d& pixel) {
+                                                        const Eigen::Vector2d& pixel) {
       return source.surface_point(k, view, pixel);
     };
     const KoalaStepStats stats = slam.process(input, truth);

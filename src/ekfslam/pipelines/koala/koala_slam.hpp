@@ -42,7 +42,7 @@ namespace ekfslam::pipelines {
 /// One stereo pair at one head position.
 struct KoalaView {
   vision::HeadAngles angles;
-  cv::Mat left;   ///< 8-bit grey, undistorted
+  cv::Mat left;  ///< 8-bit grey, undistorted
   cv::Mat right;
 };
 
@@ -66,8 +66,8 @@ class KoalaSource {
   /// Ground truth where known: the pose after step k.
   virtual std::optional<Eigen::Vector3d> true_pose(std::size_t /*k*/) const { return std::nullopt; }
   /// The true surface point under a left-image pixel of view `view` after step k.
-  virtual std::optional<Eigen::Vector3d> surface_point(std::size_t /*k*/, std::size_t /*view*/,
-                                                       const Eigen::Vector2d& /*left_pixel*/) const {
+  virtual std::optional<Eigen::Vector3d> surface_point(
+      std::size_t /*k*/, std::size_t /*view*/, const Eigen::Vector2d& /*left_pixel*/) const {
     return std::nullopt;
   }
 };
@@ -104,17 +104,17 @@ struct KoalaSlamConfig {
   /// runs along the epipolar line passes eq. 8.9 on the floor's faint texture across it
   /// but leaves the disparity free: the KLT then slides along the line.
   double min_epipolar_texture = 60.0;
-  int template_radius = 32;   ///< stored windows are (2r+1)^2 crops
+  int template_radius = 32;  ///< stored windows are (2r+1)^2 crops
   /// Initial right-image guesses for new windows: the left pixel's ray at these depths
   /// (m) seen by the right camera, all tried; the matches that converge must agree (the
   /// first is the nominal depth, the vergence's fixation distance).
   std::vector<double> guess_depths{1.0, 0.6, 1.7, 0.45, 2.6};
 
-  double pixel_sigma = 0.25;               ///< px, stereo pair of a new window
-  double reobservation_pixel_sigma = 0.35; ///< px, both images of a re-observation
+  double pixel_sigma = 0.25;                ///< px, stereo pair of a new window
+  double reobservation_pixel_sigma = 0.35;  ///< px, both images of a re-observation
   double min_depth = 0.2;
   double max_depth = 3.2;
-  double max_ray_miss = 0.004;  ///< m, the rays' closest approach (midpoint segment length)
+  double max_ray_miss = 0.004;   ///< m, the rays' closest approach (midpoint segment length)
   double max_view_angle = 0.45;  ///< rad between the first and the current line of sight
   double max_scale_change = 1.4;
   int image_border = 24;  ///< predicted pixels this far inside the image are tracked
@@ -130,18 +130,18 @@ struct KoalaStepStats {
   int tracked = 0;            ///< of these, tracked in the left image
   int reobserved = 0;         ///< passed stereo, triangulation and the gate: updated
   int gated_out = 0;
-  int candidates = 0;         ///< new windows selected
-  int cross_check_passed = 0; ///< of these, left -> right -> left within the bound
-  int stereo_dissimilar = 0;  ///< new windows whose left -> right residual was too large
-  int stereo_round_trip = 0;  ///< new windows that failed the right -> left check
-  int stereo_other = 0;       ///< out of image, low texture or diverged
-  int stereo_ambiguous = 0;   ///< starts at different depths converged to different matches
-  int centre_check_failed = 0;  ///< the small window at the centre moved off the match
-  int epipolar_texture_low = 0; ///< too little texture along the epipolar line
-  int bad_triangulation = 0;  ///< rays missing each other, behind, or out of depth range
+  int candidates = 0;            ///< new windows selected
+  int cross_check_passed = 0;    ///< of these, left -> right -> left within the bound
+  int stereo_dissimilar = 0;     ///< new windows whose left -> right residual was too large
+  int stereo_round_trip = 0;     ///< new windows that failed the right -> left check
+  int stereo_other = 0;          ///< out of image, low texture or diverged
+  int stereo_ambiguous = 0;      ///< starts at different depths converged to different matches
+  int centre_check_failed = 0;   ///< the small window at the centre moved off the match
+  int epipolar_texture_low = 0;  ///< too little texture along the epipolar line
+  int bad_triangulation = 0;     ///< rays missing each other, behind, or out of depth range
   int initialised = 0;
-  double seconds = 0.0;       ///< pipeline wall time for the step (no image source)
-  double cpu_seconds = 0.0;   ///< the same in CPU time of the calling thread
+  double seconds = 0.0;      ///< pipeline wall time for the step (no image source)
+  double cpu_seconds = 0.0;  ///< the same in CPU time of the calling thread
 };
 
 struct KoalaLandmarkEstimate {
@@ -154,16 +154,16 @@ struct KoalaLandmarkEstimate {
 };
 
 struct KoalaResult {
-  std::vector<double> times;  ///< cumulative motion time (s), index 0 = start
+  std::vector<double> times;           ///< cumulative motion time (s), index 0 = start
   std::vector<Eigen::Vector3d> poses;  ///< estimate after each step, index 0 = start
   std::vector<Eigen::Matrix3d> pose_covariances;
   std::vector<Eigen::Vector3d> true_poses;  ///< same indices, empty if unknown
   std::vector<KoalaLandmarkEstimate> landmarks;
   std::vector<Eigen::Vector2d> waypoints;
   std::vector<KoalaStepStats> steps;
-  double pipeline_seconds = 0.0;  ///< sum of the step times (wall)
+  double pipeline_seconds = 0.0;      ///< sum of the step times (wall)
   double pipeline_cpu_seconds = 0.0;  ///< sum of the step times (thread CPU time)
-  double motion_seconds = 0.0;    ///< sum of the move durations
+  double motion_seconds = 0.0;        ///< sum of the move durations
 };
 
 /// The filter and the landmarks' stored windows; one call per step.

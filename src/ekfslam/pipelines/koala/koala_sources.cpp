@@ -39,13 +39,15 @@ double parse_number(const std::string& text, const fs::path& file, std::size_t l
     if (used != text.size() || !std::isfinite(value)) throw std::invalid_argument(text);
     return value;
   } catch (const std::exception&) {
-    throw std::runtime_error(fmt::format("{}:{}: not a finite number: '{}'", file.string(), line, text));
+    throw std::runtime_error(
+        fmt::format("{}:{}: not a finite number: '{}'", file.string(), line, text));
   }
 }
 
 // Rows of a CSV with the expected header; each row's fields and line number.
-std::vector<std::pair<std::size_t, std::vector<std::string>>> read_csv(
-    const fs::path& file, const std::string& header, std::size_t columns) {
+std::vector<std::pair<std::size_t, std::vector<std::string>>> read_csv(const fs::path& file,
+                                                                       const std::string& header,
+                                                                       std::size_t columns) {
   std::ifstream in(file);
   if (!in) throw std::runtime_error(fmt::format("{}: cannot open", file.string()));
   std::string line;
@@ -61,8 +63,8 @@ std::vector<std::pair<std::size_t, std::vector<std::string>>> read_csv(
     if (line.empty()) continue;
     std::vector<std::string> fields = split_csv(line);
     if (fields.size() != columns) {
-      throw std::runtime_error(fmt::format("{}:{}: expected {} fields, got {}", file.string(), number,
-                                           columns, fields.size()));
+      throw std::runtime_error(fmt::format("{}:{}: expected {} fields, got {}", file.string(),
+                                           number, columns, fields.size()));
     }
     rows.emplace_back(number, std::move(fields));
   }
@@ -184,13 +186,12 @@ KoalaSequenceSource::KoalaSequenceSource(const fs::path& folder)
        read_csv(odometry, "step,left_wheel_rad,right_wheel_rad,duration_s", 4)) {
     const double step = parse_number(f[0], odometry, line);
     if (step != static_cast<double>(moves_.size())) {
-      throw std::runtime_error(
-          fmt::format("{}:{}: steps must count 0, 1, 2, ... (expected {})", odometry.string(), line,
-                      moves_.size()));
+      throw std::runtime_error(fmt::format("{}:{}: steps must count 0, 1, 2, ... (expected {})",
+                                           odometry.string(), line, moves_.size()));
     }
     Move move;
-    move.wheel_rotations = Eigen::Vector2d(parse_number(f[1], odometry, line),
-                                           parse_number(f[2], odometry, line));
+    move.wheel_rotations =
+        Eigen::Vector2d(parse_number(f[1], odometry, line), parse_number(f[2], odometry, line));
     move.duration = parse_number(f[3], odometry, line);
     moves_.push_back(move);
   }
@@ -200,8 +201,8 @@ KoalaSequenceSource::KoalaSequenceSource(const fs::path& folder)
        read_csv(views, "step,view,pan,tilt,left_vergence,right_vergence,left,right", 8)) {
     const double step = parse_number(f[0], views, line);
     if (step < 0 || step >= static_cast<double>(moves_.size()) || step != std::floor(step)) {
-      throw std::runtime_error(fmt::format("{}:{}: step {} is not in odometry.csv", views.string(),
-                                           line, f[0]));
+      throw std::runtime_error(
+          fmt::format("{}:{}: step {} is not in odometry.csv", views.string(), line, f[0]));
     }
     Move::View view;
     view.angles = {parse_number(f[2], views, line), parse_number(f[3], views, line),
@@ -214,14 +215,15 @@ KoalaSequenceSource::KoalaSequenceSource(const fs::path& folder)
   if (fs::exists(truth)) {
     for (const auto& [line, f] : read_csv(truth, "step,x,y,phi", 4)) {
       if (parse_number(f[0], truth, line) != static_cast<double>(truth_.size())) {
-        throw std::runtime_error(fmt::format("{}:{}: steps must count 0, 1, 2, ...", truth.string(), line));
+        throw std::runtime_error(
+            fmt::format("{}:{}: steps must count 0, 1, 2, ...", truth.string(), line));
       }
       truth_.emplace_back(parse_number(f[1], truth, line), parse_number(f[2], truth, line),
                           parse_number(f[3], truth, line));
     }
     if (truth_.size() != moves_.size()) {
-      throw std::runtime_error(fmt::format("{}: {} poses for {} moves", truth.string(), truth_.size(),
-                                           moves_.size()));
+      throw std::runtime_error(
+          fmt::format("{}: {} poses for {} moves", truth.string(), truth_.size(), moves_.size()));
     }
   }
 }
@@ -229,8 +231,8 @@ KoalaSequenceSource::KoalaSequenceSource(const fs::path& folder)
 KoalaStepInput KoalaSequenceSource::step(std::size_t k) {
   const Move& move = moves_.at(k);
   KoalaStepInput input;
-  input.odometry_arc = models::arc_from_wheel_rotations(move.wheel_rotations(0),
-                                                        move.wheel_rotations(1), wheels_);
+  input.odometry_arc =
+      models::arc_from_wheel_rotations(move.wheel_rotations(0), move.wheel_rotations(1), wheels_);
   input.duration = move.duration;
   for (const Move::View& v : move.views) {
     KoalaView view;
@@ -255,20 +257,21 @@ void write_koala_sequence(KoalaSimSource& source, const fs::path& folder) {
   fs::create_directories(folder / "images");
   const KoalaSimConfig& config = source.config();
   const vision::PinholeCamera camera = config.head.camera();
-  json calibration = {{"image_width", camera.width()},
-                      {"image_height", camera.height()},
-                      {"fx", camera.fx()},
-                      {"fy", camera.fy()},
-                      {"cx", camera.cx()},
-                      {"cy", camera.cy()},
-                      {"head",
-                       {{"H", config.head.geometry.H},
-                        {"I", config.head.geometry.I},
-                        {"c", config.head.geometry.c}}},
-                      {"wheel_radius", config.robot.wheels.wheel_radius},
-                      {"wheel_base", config.robot.wheels.wheel_base},
-                      {"initial_pose",
-                       {source.initial_pose()(0), source.initial_pose()(1), source.initial_pose()(2)}}};
+  json calibration = {
+      {"image_width", camera.width()},
+      {"image_height", camera.height()},
+      {"fx", camera.fx()},
+      {"fy", camera.fy()},
+      {"cx", camera.cx()},
+      {"cy", camera.cy()},
+      {"head",
+       {{"H", config.head.geometry.H},
+        {"I", config.head.geometry.I},
+        {"c", config.head.geometry.c}}},
+      {"wheel_radius", config.robot.wheels.wheel_radius},
+      {"wheel_base", config.robot.wheels.wheel_base},
+      {"initial_pose",
+       {source.initial_pose()(0), source.initial_pose()(1), source.initial_pose()(2)}}};
   json waypoints = json::array();
   for (const Eigen::Vector2d& w : source.waypoints()) waypoints.push_back({w.x(), w.y()});
   calibration["waypoints"] = waypoints;

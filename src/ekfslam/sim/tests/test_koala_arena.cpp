@@ -90,7 +90,8 @@ TEST(KoalaArena, RenderedViewsAreTexturedAndTheSurfacePointProjectsBack) {
     ASSERT_EQ(image.cols, 640);
     const auto corners = vision::detect_shi_tomasi(image);
     EXPECT_GT(corners.size(), 50U) << "pan " << angles.pan;
-    for (const Eigen::Vector2d& pixel : {Eigen::Vector2d(320.0, 400.0), Eigen::Vector2d(100.5, 300.25)}) {
+    for (const Eigen::Vector2d& pixel :
+         {Eigen::Vector2d(320.0, 400.0), Eigen::Vector2d(100.5, 300.25)}) {
       const auto point = koala_surface_point(arena, camera, world, pixel);
       ASSERT_TRUE(point);
       const Eigen::Vector3d in_camera = world.rotation.transpose() * (*point - world.centre);

@@ -43,8 +43,10 @@ TEST(KoalaSlam, ShortSimulatedRunMapsTheArenaWithinTwoCentimetres) {
   // is ~1.5 sigma per axis, i.e. ~0.9 of the RMS of the 3D sigma).
   EXPECT_LE(e.ate_rmse, 3.0 * e.position_sigma_rms);
   std::vector<double> errors;
-  for (const KoalaLandmarkEstimate& l : result.landmarks) errors.push_back((l.mean - *l.truth).norm());
-  std::nth_element(errors.begin(), errors.begin() + static_cast<long>(errors.size() / 2), errors.end());
+  for (const KoalaLandmarkEstimate& l : result.landmarks)
+    errors.push_back((l.mean - *l.truth).norm());
+  std::nth_element(errors.begin(), errors.begin() + static_cast<long>(errors.size() / 2),
+                   errors.end());
   EXPECT_LE(errors[errors.size() / 2], e.landmark_sigma_rms);
   // The front end: known landmarks are re-observed (tracked from their stored windows
   // across frames and pan positions), and a fair share of the new windows pass the
