@@ -24,10 +24,10 @@
 //     tracked, feature management.
 //
 // "Well tracked": a valid pose whose inliers are at least well_tracked_min_inliers and at
-// least well_tracked_fraction of the cluster's current features. Far from its keyframe a
-// cluster keeps a valid pose (>= 16 matches) but loses most of its features; a new
-// cluster made then overlaps the old one by that fraction, so the chain of clusters has
-// common features at every link.
+// least well_tracked_fraction (10 %) of the cluster's current features. Far from its
+// keyframe a cluster keeps a valid pose (>= 16 matches) but from a shrinking share of its
+// features; the inlier floor ends it before the pose gets poor, the fraction ends a cluster
+// whose features have mostly failed (a shadow-dominated keyframe).
 //
 // Bad frames (missing or unreadable image, black, saturated, wrong size) are predicted
 // only (during calibration: the previous pose is kept and not used in the fit), with a
@@ -112,7 +112,11 @@ struct SwingSlamOptions {
   /// At 1.6 deg per frame the static shadows sit ~11 px from the prediction.
   double calibration_window_radius_px = 6.0;
   int well_tracked_min_inliers = 40;
-  double well_tracked_fraction = 0.3;
+  /// 0.1 measured best of 0.1-0.3: swing_sample 8 clusters, 0.47 deg max error, axis 0.2 deg
+  /// (0.3: 30 clusters, 1.05 deg, 5.6 deg); rendered revolutions seed 1: 17 clusters in the
+  /// first revolution (paper: 19), 1.19 deg before / 0.60 deg after the first loop closure
+  /// (0.3: 70 per revolution, 0.33 / 0.93 deg, new clusters still made after the closure).
+  double well_tracked_fraction = 0.1;
   /// Clusters whose predicted relative rotation exceeds this are not tried.
   double max_cluster_angle_deg = 40.0;
   models::SwingProcessNoise process_noise{0.05, 0.0, 0.0, 1e-6, 1e-6};

@@ -78,7 +78,7 @@ TEST_F(SwingSampleRun, CalibratesAtTheReturnToRest) {
   // 0 from 213); the end needs 3 frames turning < 0.15 deg.
   EXPECT_GE(result_->calibration_end_frame, 205);
   EXPECT_LE(result_->calibration_end_frame, 219);
-  // True span 49.9 deg (+24.99 .. -24.90); measured 50.7.
+  // True span 49.9 deg (+24.99 .. -24.90); measured 50.5.
   EXPECT_NEAR(result_->fit.span_rad * 180.0 / M_PI, 49.9, 3.0);
   // axis.txt: the camera 4.6 m from the axis.
   EXPECT_NEAR(result_->fit.radius, 4.6, 0.2);
@@ -86,29 +86,29 @@ TEST_F(SwingSampleRun, CalibratesAtTheReturnToRest) {
 
 TEST_F(SwingSampleRun, AxisAndCentreNearAxisTxt) {
   ASSERT_TRUE(errors_->has_axis);
-  // Measured 5.6 deg and 0.108 m (arc rms 0.115 m): the chained calibration poses on the
-  // sunlit side carry most of it. Bounds: measured + ~40 %.
-  EXPECT_LT(errors_->axis_error_deg, 8.0);
-  EXPECT_LT(errors_->centre_error_m, 0.16);
+  // Measured 0.20 deg and 0.0096 m (arc rms ~1 cm). Bounds: the geometry tests' noisy-arc
+  // scale (1 cm pose noise over a 50 deg arc at 4.6 m gives ~0.5 deg) with margin.
+  EXPECT_LT(errors_->axis_error_deg, 1.0);
+  EXPECT_LT(errors_->centre_error_m, 0.05);
 }
 
 TEST_F(SwingSampleRun, SwingErrorWithinThreeDegrees) {
   ASSERT_EQ(errors_->frames, 220);
   EXPECT_EQ(errors_->missing_frames, 0);
   EXPECT_EQ(errors_->first_loop_closure_frame, -1);  // a calibration swing, no revolution
-  // Issue 5: within +/-3 deg before the first loop closure; measured 1.05 deg max, 0.34 rms.
+  // Issue 5: within +/-3 deg before the first loop closure; measured 0.47 deg max, 0.10 rms.
   EXPECT_LT(errors_->max_abs_error_before_deg, 3.0);
-  EXPECT_LT(errors_->rms_error_deg, 1.0);
+  EXPECT_LT(errors_->rms_error_deg, 0.3);
   EXPECT_LT(std::abs(errors_->final_error_deg), 0.5);
   // The std is meaningful: not zero after the reference frame.
   EXPECT_GT(result_->frames.back().swing_std_rad, 0.0);
 }
 
 TEST_F(SwingSampleRun, ClusterCountAndMatches) {
-  // Measured 30 clusters over the +/-25 deg swing (most on the sunlit side where the
-  // shadows break clusters early); the paper's ~20 deg per cluster would give 3-5.
+  // Measured 8 clusters over the +/-25 deg swing (6 of them on the sunlit side, where the
+  // shadows end clusters early); the paper's ~20 deg per cluster would give 3-5.
   EXPECT_GE(result_->landmarks.size(), 3u);
-  EXPECT_LE(result_->landmarks.size(), 45u);
+  EXPECT_LE(result_->landmarks.size(), 15u);
   int measured = 0;
   for (const SwingFrameResult& f : result_->frames) {
     if (f.measured) {
