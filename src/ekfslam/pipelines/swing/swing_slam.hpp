@@ -91,8 +91,7 @@ struct SwingSlamOptions {
   /// window_radius_px: the filter phase's search window, 6 px. The swing-rate prediction is
   /// good to about a pixel (rate noise 0.05 rad^2/s^3: 0.08 deg per 20 Hz frame); a small
   /// window is what keeps the shadows that move with the camera out (see the calibration
-  /// window). Rendered revolutions (seed 1, 800 frames): max error 0.33 deg before the
-  /// first loop closure, 0.93 after.
+  /// window).
   FeatureClusterOptions clusters = swing_feature_cluster_options();
   ClusterPoseOptions pose = swing_cluster_pose_options();
   SwingAxisFitOptions axis_fit;
@@ -108,7 +107,8 @@ struct SwingSlamOptions {
   /// purpose: the shadows of the house's walkway and rails move WITH the camera, so their
   /// corners stand still in the image; on swing_sample's sunlit side (frames 130-190) they
   /// are most of a cluster, and a wide window lets them pull the pose towards "no motion"
-  /// (24 px: 7.2 deg max error, 51 clusters; 10 px: 2.4 deg; 6 px: 1.05 deg, 30 clusters).
+  /// (well tracked at 30 %: 24 px: 7.2 deg max error, 51 clusters; 10 px: 2.4 deg; 6 px:
+  /// 1.05 deg, 30 clusters).
   /// At 1.6 deg per frame the static shadows sit ~11 px from the prediction.
   double calibration_window_radius_px = 6.0;
   int well_tracked_min_inliers = 40;
