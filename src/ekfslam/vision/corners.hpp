@@ -27,6 +27,7 @@ struct Corner {
 
 struct HarrisParams {
   /// Side of the box window over which gradients are summed. Measured on Middlebury
+  /// (matcher without the depth-edge test; with it box 3 gives 95.5 / 98.6 / 97.4 %)
   /// (share within 1 px, tsukuba / venus / aloe) and swing_sample (corners per frame):
   /// 3: 92.9 / 96.8 / 95.1 %, ~1 500;  5: 91.3 / 99.6 / 96.3 %, ~1 200;  7: 95.0 /
   /// 99.4 / 95.4 %, ~870, but a box this wide makes each corner's response a plateau
