@@ -292,14 +292,14 @@ TEST(SwingRenderer, AutoExposureKeepsTheMeanGreyInABand) {
   const double target = options.exposure.target_mean_grey;
   double lowest_gain = 1e9, highest_gain = 0.0;
   int frame = 0;
-  for (int k = 0; k < 8; ++k) {
-    // Jump 45 deg (far faster than a swing) and let the exposure settle for 5 frames:
+  for (int k = 0; k < 6; ++k) {
+    // Jump 60 deg (far faster than a swing) and let the exposure settle for 5 frames:
     // the lag leaves 0.7^5 = 17 % of the log error, saturation the rest.
     SwingStereoFrame f;
-    for (int settle = 0; settle < 6; ++settle) f = renderer.render(45.0 * k, frame++);
-    EXPECT_GT(f.mean_grey, target - 20.0) << "at " << 45 * k << " deg";
-    EXPECT_LT(f.mean_grey, target + 20.0) << "at " << 45 * k << " deg";
-    EXPECT_LT(f.saturated_fraction, 0.25) << "at " << 45 * k << " deg";
+    for (int settle = 0; settle < 6; ++settle) f = renderer.render(60.0 * k, frame++);
+    EXPECT_GT(f.mean_grey, target - 20.0) << "at " << 60 * k << " deg";
+    EXPECT_LT(f.mean_grey, target + 20.0) << "at " << 60 * k << " deg";
+    EXPECT_LT(f.saturated_fraction, 0.25) << "at " << 60 * k << " deg";
     lowest_gain = std::min(lowest_gain, f.gain);
     highest_gain = std::max(highest_gain, f.gain);
   }
