@@ -4,8 +4,11 @@
 #include <iostream>
 
 #include "commands.hpp"
+#include "ekfslam/core/heap_tuning.hpp"
 
 int main(int argc, char** argv) {
+  // Every vision pipeline allocates full images per frame: keep them in the heap.
+  ekfslam::keep_freed_images_in_heap();
   CLI::App app{"ekfslam: landmark-based EKF-SLAM with vision"};
   app.require_subcommand(1);
   ekfslam::app::register_sim2d_command(app);
