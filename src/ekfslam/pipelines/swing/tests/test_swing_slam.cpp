@@ -86,7 +86,8 @@ TEST_F(SwingSampleRun, CalibratesAtTheReturnToRest) {
 
 TEST_F(SwingSampleRun, AxisAndCentreNearAxisTxt) {
   ASSERT_TRUE(errors_->has_axis);
-  // Measured 0.20 deg and 0.0096 m (arc rms ~1 cm). Bounds: the geometry tests' noisy-arc
+  // Measured 0.51 deg and 0.016 m (arc rms 1.6 cm; 0.20 deg / 0.010 m before the
+  // stereo NCC change b0ac81d). Bounds: the geometry tests' noisy-arc
   // scale (1 cm pose noise over a 50 deg arc at 4.6 m gives ~0.5 deg) with margin.
   EXPECT_LT(errors_->axis_error_deg, 1.0);
   EXPECT_LT(errors_->centre_error_m, 0.05);
@@ -96,7 +97,7 @@ TEST_F(SwingSampleRun, SwingErrorWithinThreeDegrees) {
   ASSERT_EQ(errors_->frames, 220);
   EXPECT_EQ(errors_->missing_frames, 0);
   EXPECT_EQ(errors_->first_loop_closure_frame, -1);  // a calibration swing, no revolution
-  // Issue 5: within +/-3 deg before the first loop closure; measured 0.47 deg max, 0.10 rms.
+  // Issue 5: within +/-3 deg before the first loop closure; measured 0.52 deg max, 0.14 rms.
   EXPECT_LT(errors_->max_abs_error_before_deg, 3.0);
   EXPECT_LT(errors_->rms_error_deg, 0.3);
   EXPECT_LT(std::abs(errors_->final_error_deg), 0.5);
