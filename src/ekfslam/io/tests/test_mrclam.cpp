@@ -21,17 +21,15 @@
 #include <vector>
 
 #include "ekfslam/core/angles.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam {
 namespace {
 
 namespace fs = std::filesystem;
+using ekfslam::testing::TempDir;
+using ekfslam::testing::datasets_dir;
 constexpr double kPi = std::numbers::pi;
-
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
 
 /// The real data set; throws (the test fails, never skips) when it is missing.
 fs::path mrclam_dir() {
@@ -49,36 +47,6 @@ const MrclamDataset& dataset6() {
   static const MrclamDataset dataset = read_mrclam_dataset(mrclam_dir());
   return dataset;
 }
-
-/// A fresh folder under the system temp dir, removed at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() /
-            (std::string("ekfslam_mrclam_") + info->test_suite_name() + "_" + info->name() + "_" +
-             std::to_string(std::random_device{}()));
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ignored;
-    fs::remove_all(path_, ignored);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  fs::path write(const std::string& name, const std::string& contents) const {
-    const fs::path file = path_ / name;
-    std::ofstream stream(file, std::ios::binary);
-    stream << contents;
-    return file;
-  }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
 
 /// Runs `read` and checks it throws std::runtime_error starting "<file>:<line>:" and
 /// containing `needle`.

@@ -15,16 +15,14 @@
 #include "ekfslam/io/euroc.hpp"
 #include "ekfslam/io/kitti_odometry.hpp"
 #include "ekfslam/io/opencv_calibration.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam {
 namespace {
 
 namespace fs = std::filesystem;
-
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::TempDir;
+using ekfslam::testing::datasets_dir;
 
 fs::path require_dataset(const fs::path& relative) {
   const fs::path path = datasets_dir() / relative;
@@ -34,31 +32,6 @@ fs::path require_dataset(const fs::path& relative) {
   }
   return path;
 }
-
-class TempDir {
- public:
-  TempDir()
-      : path_(fs::temp_directory_path() /
-              ("ekfslam_stereo_readers_" + std::to_string(std::random_device{}()))) {
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code error;
-    fs::remove_all(path_, error);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  const fs::path& path() const { return path_; }
-  fs::path write(const std::string& name, const std::string& contents) const {
-    const fs::path file = path_ / name;
-    fs::create_directories(file.parent_path());
-    std::ofstream(file, std::ios::binary) << contents;
-    return file;
-  }
-
- private:
-  fs::path path_;
-};
 
 std::string error_of(const std::function<void()>& f) {
   try {

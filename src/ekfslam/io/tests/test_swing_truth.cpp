@@ -13,16 +13,14 @@
 #include <vector>
 
 #include "ekfslam/io/swing_truth.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam::io {
 namespace {
 
 namespace fs = std::filesystem;
-
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::TempDir;
+using ekfslam::testing::datasets_dir;
 
 /// The real sample; throws (the test fails, never skips) when it is missing.
 fs::path swing_sample_dir() {
@@ -34,35 +32,6 @@ fs::path swing_sample_dir() {
   }
   return dir;
 }
-
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() /
-            (std::string("ekfslam_swing_truth_") + info->test_suite_name() + "_" + info->name() +
-             "_" + std::to_string(std::random_device{}()));
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ignored;
-    fs::remove_all(path_, ignored);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  fs::path write(const std::string& name, const std::string& contents) const {
-    const fs::path file = path_ / name;
-    std::ofstream stream(file, std::ios::binary);
-    stream << contents;
-    return file;
-  }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
 
 /// The message of the runtime_error `call` throws ("" if none).
 template <typename Call>

@@ -23,17 +23,15 @@
 
 #include "ekfslam/eval/alignment.hpp"
 #include "ekfslam/models/ackermann_car.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam {
 namespace {
 
 namespace fs = std::filesystem;
+using ekfslam::testing::TempDir;
+using ekfslam::testing::datasets_dir;
 constexpr double kPi = std::numbers::pi;
-
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
 
 /// The real data set; throws (the test fails, never skips) when it is missing.
 fs::path victoria_dir() {
@@ -55,35 +53,6 @@ const std::vector<VictoriaEvent>& victoria_events() {
   static const std::vector<VictoriaEvent> events = victoria_event_stream(victoria());
   return events;
 }
-
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() / (std::string("ekfslam_victoria_") + info->test_suite_name() +
-                                         "_" + info->name() + "_" + std::to_string(std::random_device{}()));
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ignored;
-    fs::remove_all(path_, ignored);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  fs::path write(const std::string& name, const std::string& contents) const {
-    const fs::path file = path_ / name;
-    fs::create_directories(file.parent_path());
-    std::ofstream stream(file, std::ios::binary);
-    stream << contents;
-    return file;
-  }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
 
 void expect_error_at(const std::function<void()>& read, const fs::path& file, std::size_t line,
                      const std::string& needle) {

@@ -22,11 +22,13 @@
 #include "ekfslam/sim/swing_sequence.hpp"
 #include "ekfslam/vision/corners.hpp"
 #include "ekfslam/vision/stereo_matching.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam::sim {
 namespace {
 
 namespace fs = std::filesystem;
+using ekfslam::testing::TempDir;
 constexpr double kPi = std::numbers::pi;
 
 /// Quarter-size images (same field of view) and coarse textures: quick to render.
@@ -37,27 +39,6 @@ SwingRenderOptions small_options(std::uint64_t seed) {
   o.scene.ground_texel_size_m = 0.016;
   return o;
 }
-
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() / (std::string("ekfslam_swing_renderer_") + info->name() +
-                                         "_" + std::to_string(std::random_device{}()));
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ignored;
-    fs::remove_all(path_, ignored);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
 
 // --------------------------------------------------------------------------- profiles
 
