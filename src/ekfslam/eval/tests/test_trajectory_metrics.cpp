@@ -43,6 +43,7 @@
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/eval/trajectory_metrics.hpp"
 #include "ekfslam/io/trajectory_io.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam {
 namespace {
@@ -51,10 +52,7 @@ namespace fs = std::filesystem;
 
 constexpr double kStatisticsTolerance = 1e-9;  // relative, see the header comment
 
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::datasets_dir;
 
 /// The evo test data folder; throws (the test fails, never skips) when it is missing.
 fs::path evo_testdata_dir() {

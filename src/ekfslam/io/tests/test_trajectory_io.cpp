@@ -15,16 +15,14 @@
 #include <string>
 
 #include "ekfslam/io/trajectory_io.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam {
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::datasets_dir;
 
 /// The evo test data folder; throws (the test fails, never skips) when it is missing.
 fs::path evo_testdata_dir() {

@@ -21,16 +21,14 @@
 #include "ekfslam/vision/evaluation/stereo_datasets.hpp"
 #include "ekfslam/vision/evaluation/stereo_evaluation.hpp"
 #include "ekfslam/vision/stereo_matching.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam::vision {
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::datasets_dir;
 
 /// A real 512x384 image (the shovel camera's size); throws when missing.
 cv::Mat box_in_scene() {

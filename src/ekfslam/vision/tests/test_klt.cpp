@@ -17,16 +17,14 @@
 
 #include "ekfslam/vision/evaluation/klt_accuracy.hpp"
 #include "ekfslam/vision/klt.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam::vision {
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::datasets_dir;
 
 cv::Mat read_grey(const fs::path& relative) {
   const fs::path path = datasets_dir() / relative;

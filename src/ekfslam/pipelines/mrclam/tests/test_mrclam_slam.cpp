@@ -37,16 +37,14 @@
 #include <string>
 
 #include "ekfslam/pipelines/mrclam/mrclam_slam.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam::pipelines {
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::datasets_dir;
 
 /// The real data set; throws (the test fails, never skips) when it is missing.
 const MrclamDataset& dataset6() {

@@ -13,16 +13,14 @@
 
 #include "ekfslam/pipelines/victoria/victoria_evaluation.hpp"
 #include "ekfslam/pipelines/victoria/victoria_slam.hpp"
+#include "ekfslam/testing/test_support.hpp"
 
 namespace ekfslam::pipelines {
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path datasets_dir() {
-  if (const char* from_environment = std::getenv("EKFSLAM_DATASETS")) return from_environment;
-  return EKFSLAM_DATASETS_DIR;
-}
+using ekfslam::testing::datasets_dir;
 
 const VictoriaParkData& victoria() {
   static const VictoriaParkData data = [] {
