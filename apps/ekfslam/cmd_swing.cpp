@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <numbers>
 #include <optional>
@@ -149,6 +150,16 @@ void register_swing_command(CLI::App& app) {
   cmd->add_option("--max-descriptor-angle", s.clusters.ratio.max_angle,
                   "Reject descriptor matches beyond this angle [rad]")
       ->capture_default_str();
+  cmd->add_option("--corners", s.front_end.corners,
+                  "Corner selection for detection and cluster features (paper IV-B)")
+      ->transform(CLI::CheckedTransformer(
+          std::map<std::string, sw::CornerSelection>{
+              {"locally-maximal", sw::CornerSelection::kLocallyMaximal},
+              {"percent-threshold", sw::CornerSelection::kPercentThreshold}},
+          CLI::ignore_case))
+      ->default_str("locally-maximal");
+  cmd->add_flag("!--no-geometric-verification", s.geometric_verification,
+                "Cluster pose by one least-squares fit of all matches (ablation, paper IV-B)");
   cmd->add_flag("--quiet-warnings", options->quiet_warnings, "Do not print per-frame warnings");
   cmd->callback([options] { run_swing(*options); });
 }

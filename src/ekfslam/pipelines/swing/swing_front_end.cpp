@@ -53,13 +53,19 @@ FrameFeatures SwingFrontEnd::detect(const cv::Mat& left, const cv::Mat& right) {
   }
   const cv::Mat response = vision::harris_response(left, options_.harris);
   const float floor = vision::harris_floor(options_.harris);
-  const std::vector<vision::Corner> corners = vision::locally_maximal_corners(
-      response, options_.half_window, floor, options_.harris.border);
+  const bool percent = options_.corners == CornerSelection::kPercentThreshold;
+  const std::vector<vision::Corner> corners =
+      percent ? vision::percent_threshold_corners(response, options_.percent_threshold_fraction,
+                                                  options_.harris.border)
+              : vision::locally_maximal_corners(response, options_.half_window, floor,
+                                                options_.harris.border);
   // W = 5 maxima are (up to ties) a subset of the W = 4 ones: flag them by pixel index.
   std::unordered_set<int> wide;
-  for (const vision::Corner& c : vision::locally_maximal_corners(
-           response, options_.cluster_half_window, floor, options_.harris.border)) {
-    wide.insert(static_cast<int>(c.y) * left.cols + static_cast<int>(c.x));
+  if (!percent) {
+    for (const vision::Corner& c : vision::locally_maximal_corners(
+             response, options_.cluster_half_window, floor, options_.harris.border)) {
+      wide.insert(static_cast<int>(c.y) * left.cols + static_cast<int>(c.x));
+    }
   }
   const std::vector<vision::StereoMatch> matches =
       vision::match_stereo(left, right, corners, options_.stereo);
@@ -76,7 +82,7 @@ FrameFeatures SwingFrontEnd::detect(const cv::Mat& left, const cv::Mat& right) {
     features.points.push_back(
         vision::stereo_point(rig_, m.pixel.x(), m.pixel.y(), m.disparity, options_.stereo_noise));
     const int index = static_cast<int>(c.y) * left.cols + static_cast<int>(c.x);
-    features.cluster_candidate.push_back(wide.contains(index) &&
+    features.cluster_candidate.push_back((percent || wide.contains(index)) &&
                                          static_cast<double>(c.y) < cluster_rows);
   }
   features.descriptors = sift_.compute(left, features.pixels).descriptors;

@@ -23,7 +23,14 @@
 
 namespace ekfslam::pipelines::swing {
 
+/// Corner selection (paper IV-B ablation). kPercentThreshold: 3x3 maxima above
+/// percent_threshold_fraction of the image's strongest response, for detection and for
+/// the cluster candidates alike (then any corner in the top two-thirds is a candidate).
+enum class CornerSelection { kLocallyMaximal, kPercentThreshold };
+
 struct SwingFrontEndOptions {
+  CornerSelection corners = CornerSelection::kLocallyMaximal;
+  double percent_threshold_fraction = 0.01;  ///< the paper's 1 %
   int half_window = 4;                        ///< Locally Maximal W for every feature (paper: 4)
   int cluster_half_window = 5;                ///< W for cluster features (paper: 5)
   double cluster_image_fraction = 2.0 / 3.0;  ///< cluster features from the top part only

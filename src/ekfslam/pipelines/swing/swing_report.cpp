@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <numbers>
@@ -158,6 +159,17 @@ nlohmann::json swing_summary_json(const SwingSlamResult& result,
       {"warnings", result.warnings.size()},
       {"final_swing_deg", result.frames.empty() ? 0.0 : result.frames.back().swing_rad * kRadToDeg},
   };
+  {
+    // How far (swing degrees) each cluster stays tracked from its creation (paper IV-B).
+    std::vector<double> spans;
+    for (const SwingLandmarkResult& l : result.landmarks) spans.push_back(l.tracked_span_rad);
+    std::sort(spans.begin(), spans.end());
+    const std::size_t n = spans.size();
+    const double median =
+        n == 0 ? 0.0 : (n % 2 == 1 ? spans[n / 2] : 0.5 * (spans[n / 2 - 1] + spans[n / 2]));
+    summary["cluster_tracked_span_deg"] = {{"median", median * kRadToDeg},
+                                           {"max", n == 0 ? 0.0 : spans.back() * kRadToDeg}};
+  }
   if (result.calibrated) {
     summary["calibration"] = {
         {"centre", vec(result.fit.centre)},

@@ -111,7 +111,12 @@ struct ClusterMeasurement {
 class SwingSlamRunner {
  public:
   SwingSlamRunner(const SwingSequence& sequence, const SwingSlamOptions& options)
-      : sequence_(sequence), options_(options), front_end_(sequence.rig, options.front_end) {}
+      : sequence_(sequence), options_(options), front_end_(sequence.rig, options.front_end) {
+    if (!options_.geometric_verification) {
+      options_.pose.outlier_factor = std::numeric_limits<double>::infinity();
+      options_.pose.max_variance_factor = 0.0;
+    }
+  }
 
   SwingSlamResult run();
 
@@ -143,6 +148,9 @@ class SwingSlamRunner {
   SwingFrontEnd front_end_;
   SwingSlamResult result_;
   std::vector<FeatureCluster> clusters_;
+  // Per cluster: result.frames index at creation and at each measurement (tracked span).
+  std::vector<std::size_t> created_index_;
+  std::vector<std::vector<std::size_t>> measured_index_;
   // Calibration phase: cluster world origins and their covariances (chained poses).
   std::vector<Vector3d> origins_;
   std::vector<Matrix3d> origin_covariances_;
@@ -211,6 +219,8 @@ bool SwingSlamRunner::add_cluster(int frame, const FrameFeatures& features,
                                                 features, orientation, options_.clusters);
   if (cluster.size() == 0) return false;
   clusters_.push_back(std::move(cluster));
+  created_index_.push_back(result_.frames.size());
+  measured_index_.emplace_back();
   ++result_.clusters_created;
   return true;
 }
@@ -280,7 +290,10 @@ void SwingSlamRunner::calibration_frame(const SwingSequenceFrame& frame, SwingFr
         }
       }
       bool any_well_tracked = false;
-      for (const ClusterMeasurement& m : measurements) any_well_tracked |= m.well_tracked;
+      for (const ClusterMeasurement& m : measurements) {
+        any_well_tracked |= m.well_tracked;
+        measured_index_[m.cluster].push_back(result_.frames.size());
+      }
       if (chosen != nullptr) {
         const FeatureCluster& cluster = clusters_[chosen->cluster];
         const Matrix3d R = so3::exp(chosen->pose.rotation);
@@ -472,6 +485,7 @@ void SwingSlamRunner::filter_frame(const SwingSequenceFrame& frame, double dt,
                     std::pow(options_.measurement_floor_m, 2) * Matrix3d::Identity();
     if (ekf.update_gated(std::move(observation), gate_probability_)) {
       ++result_.updates;
+      measured_index_[m.cluster].push_back(result_.frames.size());
       out.measured = true;
       out.matches += m.pose.inlier_count;
       ++out.clusters_measured;
@@ -552,6 +566,13 @@ SwingSlamResult SwingSlamRunner::run() {
     }
     landmark.features_at_creation = cluster.features_at_creation;
     landmark.features_dropped = cluster.features_dropped;
+    landmark.measurements = static_cast<int>(measured_index_[k].size());
+    for (const std::size_t i : measured_index_[k]) {
+      if (i >= result_.frames.size() || created_index_[k] >= result_.frames.size()) continue;
+      landmark.tracked_span_rad =
+          std::max(landmark.tracked_span_rad,
+                   std::abs(result_.frames[i].swing_rad - result_.frames[created_index_[k]].swing_rad));
+    }
     result_.landmarks.push_back(std::move(landmark));
   }
   result_.seconds = std::chrono::duration<double>(Clock::now() - start).count();

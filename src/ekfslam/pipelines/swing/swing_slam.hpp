@@ -94,6 +94,9 @@ struct SwingSlamOptions {
   /// window).
   FeatureClusterOptions clusters = swing_feature_cluster_options();
   ClusterPoseOptions pose = swing_cluster_pose_options();
+  /// false (ablation, paper IV-B): eq. (6) without geometric verification, one least-squares
+  /// fit of all matches (no residual test, no variance-factor test).
+  bool geometric_verification = true;
   SwingAxisFitOptions axis_fit;
   /// Calibration end: a swing spanning at least this, then back within
   /// calibration_return_deg of the start and at rest (turning less than rest_rate_deg per
@@ -155,6 +158,9 @@ struct SwingLandmarkResult {
   std::vector<Eigen::Vector3d> world_features;
   int features_at_creation = 0;
   int features_dropped = 0;
+  int measurements = 0;  ///< frames with a valid pose (calibration) or an accepted update
+  /// How far it stays tracked: max |swing at a measurement - swing at creation|.
+  double tracked_span_rad = 0.0;
 };
 
 struct SwingSlamResult {
