@@ -569,9 +569,12 @@ SwingSlamResult SwingSlamRunner::run() {
     landmark.measurements = static_cast<int>(measured_index_[k].size());
     for (const std::size_t i : measured_index_[k]) {
       if (i >= result_.frames.size() || created_index_[k] >= result_.frames.size()) continue;
-      landmark.tracked_span_rad =
-          std::max(landmark.tracked_span_rad,
-                   std::abs(result_.frames[i].swing_rad - result_.frames[created_index_[k]].swing_rad));
+      // Wrapped to [-180, 180] deg: a cluster measured again after a full revolution (a
+      // loop closure) is as far from its keyframe as the wrapped angle, not 360 deg more.
+      const double difference = std::remainder(
+          result_.frames[i].swing_rad - result_.frames[created_index_[k]].swing_rad,
+          2.0 * std::numbers::pi);
+      landmark.tracked_span_rad = std::max(landmark.tracked_span_rad, std::abs(difference));
     }
     result_.landmarks.push_back(std::move(landmark));
   }

@@ -159,7 +159,8 @@ struct SwingLandmarkResult {
   int features_at_creation = 0;
   int features_dropped = 0;
   int measurements = 0;  ///< frames with a valid pose (calibration) or an accepted update
-  /// How far it stays tracked: max |swing at a measurement - swing at creation|.
+  /// How far it stays tracked: max |swing at a measurement - swing at creation|, the
+  /// difference wrapped to [-pi, pi] (a re-measurement after a full revolution is near 0).
   double tracked_span_rad = 0.0;
 };
 
