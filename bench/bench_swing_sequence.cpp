@@ -104,8 +104,8 @@ int run(int argc, char** argv) {
   fmt::print("  pipeline    {:7.3f} s  {:6.1f} frames/s  ({} frames{}, {} clusters)\n", pipeline_s,
              pipeline_frames / pipeline_s, result.frames.size(),
              result.failure.empty() ? "" : ", stopped: " + result.failure, result.landmarks.size());
-  fmt::print("  front end   {:7.3f} s  {:6.1f} frames/s  ({:.0f} 3D features/frame)\n",
-             front_end_s, n / front_end_s, features / n);
+  fmt::print("  front end   {:7.3f} s  {:6.1f} frames/s  ({:.0f} 3D features/frame)\n", front_end_s,
+             n / front_end_s, features / n);
   fmt::print("  decoding    {:7.3f} s  {:6.1f} frames/s  ({} pairs)\n", decode_s, n / decode_s,
              decoded);
   const double pipeline_per_frame = pipeline_s / pipeline_frames;

@@ -30,7 +30,7 @@ enum class CornerSelection { kLocallyMaximal, kPercentThreshold };
 
 struct SwingFrontEndOptions {
   CornerSelection corners = CornerSelection::kLocallyMaximal;
-  double percent_threshold_fraction = 0.01;  ///< the paper's 1 %
+  double percent_threshold_fraction = 0.01;   ///< the paper's 1 %
   int half_window = 4;                        ///< Locally Maximal W for every feature (paper: 4)
   int cluster_half_window = 5;                ///< W for cluster features (paper: 5)
   double cluster_image_fraction = 2.0 / 3.0;  ///< cluster features from the top part only

@@ -571,9 +571,9 @@ SwingSlamResult SwingSlamRunner::run() {
       if (i >= result_.frames.size() || created_index_[k] >= result_.frames.size()) continue;
       // Wrapped to [-180, 180] deg: a cluster measured again after a full revolution (a
       // loop closure) is as far from its keyframe as the wrapped angle, not 360 deg more.
-      const double difference = std::remainder(
-          result_.frames[i].swing_rad - result_.frames[created_index_[k]].swing_rad,
-          2.0 * std::numbers::pi);
+      const double difference =
+          std::remainder(result_.frames[i].swing_rad - result_.frames[created_index_[k]].swing_rad,
+                         2.0 * std::numbers::pi);
       landmark.tracked_span_rad = std::max(landmark.tracked_span_rad, std::abs(difference));
     }
     result_.landmarks.push_back(std::move(landmark));

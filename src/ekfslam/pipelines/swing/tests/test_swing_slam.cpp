@@ -3,9 +3,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <numbers>
 #include <opencv2/imgcodecs.hpp>
 #include <random>
 #include <sstream>
@@ -121,6 +123,16 @@ TEST_F(SwingSampleRun, ClusterCountAndMatches) {
   for (const SwingLandmarkResult& l : result_->landmarks) EXPECT_GE(l.world_features.size(), 16u);
   // The reference cluster is the frame-0 camera.
   EXPECT_LT(result_->landmarks.front().origin.norm(), 1e-6);
+  // Tracked span (IV-B): measured max 25.1 deg, median 9.9 deg (paper: ~20 deg with Locally
+  // Maximal). No cluster is tried beyond a 40 deg relative rotation, so none can exceed ~45.
+  double max_span_deg = 0.0;
+  for (const SwingLandmarkResult& l : result_->landmarks) {
+    const double span_deg = l.tracked_span_rad * 180.0 / std::numbers::pi;
+    EXPECT_GE(span_deg, 0.0);
+    EXPECT_LE(span_deg, 45.0) << "cluster " << l.id;
+    max_span_deg = std::max(max_span_deg, span_deg);
+  }
+  EXPECT_GT(max_span_deg, 10.0);
 }
 
 TEST_F(SwingSampleRun, OutputFiles) {
@@ -323,6 +335,24 @@ TEST(FeatureCluster, CandidatesFromTheTopTwoThirdsAtWindowFive) {
   EXPECT_GT(matches.matches.size(), 0.9 * static_cast<double>(cluster.size()));
   for (const ClusterPointMatch& m : matches.matches) {
     EXPECT_LT((m.camera_point - m.cluster_point).norm(), 1e-9);
+  }
+}
+
+TEST(SwingFrontEnd, PercentThresholdSelectsEveryTopCornerAsCandidate) {
+  const fs::path dir = swing_sample();
+  const SwingSequence sequence = read_swing_sequence(dir);
+  SwingFrontEndOptions options;
+  options.corners = CornerSelection::kPercentThreshold;
+  SwingFrontEnd front_end(sequence.rig, options);
+  const cv::Mat left = cv::imread((dir / "image_0" / "000000.png").string(), cv::IMREAD_GRAYSCALE);
+  const cv::Mat right = cv::imread((dir / "image_1" / "000000.png").string(), cv::IMREAD_GRAYSCALE);
+  const FrameFeatures features = front_end.detect(left, right);
+  const FrameFeatures locally_maximal = SwingFrontEnd(sequence.rig).detect(left, right);
+  EXPECT_GT(features.size(), 50u);
+  EXPECT_NE(features.corners, locally_maximal.corners);  // another selection, not W = 4
+  // No W = 5 test with Percent Threshold: every feature in the top two-thirds is a candidate.
+  for (std::size_t i = 0; i < features.size(); ++i) {
+    EXPECT_EQ(features.cluster_candidate[i], features.pixels[i].y < 384.0F * 2.0F / 3.0F) << i;
   }
 }
 
