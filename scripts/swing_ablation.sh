@@ -23,7 +23,7 @@ for seq in "${sequences[@]}"; do
   for corners in locally-maximal percent-threshold; do
     for verification in on off; do
       dir="$out/$name/$corners-$verification"
-      mkdir -p "$dir"
+      mkdir -p "$dir" && rm -f "$dir/summary.json"  # never read a previous run's
       flags=(--corners "$corners")
       [ "$verification" = off ] && flags+=(--no-geometric-verification)
       "$cli" swing --sequence "$seq" --out "$dir" --quiet-warnings "${flags[@]}" \
