@@ -12,6 +12,13 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+// An AVX2 sample loop, chosen at run time (the build stays portable).
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define EKFSLAM_DESCRIPTORS_AVX2 1
+#else
+#define EKFSLAM_DESCRIPTORS_AVX2 0
+#endif
 
 namespace ekfslam::vision {
 namespace {
@@ -26,21 +33,282 @@ constexpr int kOrientationHistogramBins = 36;
 constexpr float kOrientationSigmaPerSigma = 1.5f;
 constexpr float kOrientationRadiusPerSigma = 3.0f * kOrientationSigmaPerSigma;
 
-// The histogram cell index of each sample of a row and its eight trilinear weights,
-// as four (lower, upper orientation bin) pairs for the four spatial cells.
+// The descriptor histogram: the padded (d + 2)^2 cells (rows and columns -1 .. d) of
+// n orientation bins hold, per bin o, the pair (sum of the lower-bin weights of the
+// samples in bin o, sum of their upper-bin weights, which belong to bin o + 1). So
+// every sample adds one aligned pair per cell, and the adds of neighbouring samples
+// hit either the same 8 bytes or disjoint ones, never half of a previous store (which
+// defeats store-to-load forwarding).
+constexpr int kCellStride = 2 * kOrientationBins;
+constexpr int kHistogramLength = (kCells + 2) * (kCells + 2) * kCellStride;
+// Cells (r0, c0), (r0, c0 + 1), (r0 + 1, c0), (r0 + 1, c0 + 1) from (r0, c0).
+constexpr std::array<int, 4> kCellOffset{0, kCellStride, (kCells + 2) * kCellStride,
+                                         (kCells + 3) * kCellStride};
+constexpr float kBinsPerDegree = kOrientationBins / 360.0f;
+static_assert((kOrientationBins & (kOrientationBins - 1)) == 0, "orientation bins wrap by a mask");
+
+// The samples of one row of a descriptor's support, columns first .. last relative
+// to the keypoint.
 struct SampleRow {
-  std::vector<float> weights;  // 8 per sample
-  std::vector<int> index;
-  void resize(std::size_t length) {
-    weights.resize(8 * length);
-    index.resize(length);
-  }
+  const float* magnitude;  // at column 0
+  const float* angle_deg;
+  const float* weight;  // Gaussian weights
+  int first;
+  int last;
+  // Sample position in cell units: rbin_0 + j sin_t, cbin_0 + j cos_t.
+  float rbin_0;
+  float cbin_0;
+  float sin_t;
+  float cos_t;
+  float orientation;  // degrees
+  // Samples of even and odd columns go to two histograms, so that two neighbours (often
+  // in the same bins) never wait on each other's adds; `first` goes to the first.
+  float* histogram_of_first;
+  float* histogram_of_second;
 };
+
+// Samples first + k .. last, one at a time.
+[[maybe_unused]] void add_samples_scalar(const SampleRow& row, int k) {
+  constexpr int d = kCells;
+  constexpr int n = kOrientationBins;
+  for (int j = row.first + k; j <= row.last; ++j, ++k) {
+    const auto fj = static_cast<float>(j);
+    float rbin = row.rbin_0 + fj * row.sin_t;
+    float cbin = row.cbin_0 + fj * row.cos_t;
+    // The padded histogram holds (-1, d) only; a sample outside gets weight 0.
+    const bool inside = rbin > -1.0f && rbin < d && cbin > -1.0f && cbin < d;
+    rbin = inside ? rbin : 0.0f;
+    cbin = inside ? cbin : 0.0f;
+    const float magnitude = inside ? row.magnitude[j] * row.weight[j] : 0.0f;
+    // in (0, 2n): the angle difference plus one turn
+    float obin = (row.angle_deg[j] - row.orientation) * kBinsPerDegree + static_cast<float>(n);
+    // floor by truncation of positive values (std::floor is a call without SSE4.1);
+    // rbin + 1 may round up to d + 1 just below d: clamp.
+    const int r0 = std::min(static_cast<int>(rbin + 1.0f), d) - 1;
+    const int c0 = std::min(static_cast<int>(cbin + 1.0f), d) - 1;
+    const int o_turn = static_cast<int>(obin);
+    rbin -= static_cast<float>(r0);
+    cbin -= static_cast<float>(c0);
+    obin -= static_cast<float>(o_turn);
+    const int o0 = o_turn & (n - 1);
+    const float v_r1 = magnitude * rbin;
+    const float v_r0 = magnitude - v_r1;
+    const float v_rc11 = v_r1 * cbin;
+    const float v_rc10 = v_r1 - v_rc11;
+    const float v_rc01 = v_r0 * cbin;
+    const float v_rc00 = v_r0 - v_rc01;
+    const std::array<float, 4> spatial{v_rc00, v_rc01, v_rc10, v_rc11};
+    float* const histogram = (k & 1) == 0 ? row.histogram_of_first : row.histogram_of_second;
+    float* const bins_0 = histogram + ((r0 + 1) * (d + 2) + c0 + 1) * kCellStride + 2 * o0;
+    for (std::size_t q = 0; q < 4; ++q) {
+      float* const bins = bins_0 + kCellOffset[q];
+      const float upper = spatial[q] * obin;
+      bins[0] += spatial[q] - upper;
+      bins[1] += upper;
+    }
+  }
+}
+
+#if defined(__SSE2__)
+
+// Adds the bin pairs of two samples (the low and high halves of `pairs`) at `a` and
+// `b`, which lie in different histograms.
+inline void add_pairs_sse2(float* a, float* b, __m128 pairs) {
+  __m128 bins = _mm_loadl_pi(_mm_setzero_ps(), reinterpret_cast<const __m64*>(a));
+  bins = _mm_add_ps(_mm_loadh_pi(bins, reinterpret_cast<const __m64*>(b)), pairs);
+  _mm_storel_pi(reinterpret_cast<__m64*>(a), bins);
+  _mm_storeh_pi(reinterpret_cast<__m64*>(b), bins);
+}
+
+// Four samples at a time, the same arithmetic as add_samples_scalar. The last group
+// runs past `last` by up to 3 columns (masked out): see describe().
+void add_samples_sse2(const SampleRow& row) {
+  constexpr int d = kCells;
+  constexpr int n = kOrientationBins;
+  const __m128 minus_one = _mm_set1_ps(-1.0f);
+  const __m128 cells = _mm_set1_ps(static_cast<float>(d));
+  const __m128 one = _mm_set1_ps(1.0f);
+  const __m128i last_cell = _mm_set1_epi32(d);
+  const __m128i one_i = _mm_set1_epi32(1);
+  const __m128i bin_mask = _mm_set1_epi32(n - 1);
+  const __m128 turn = _mm_set1_ps(static_cast<float>(n));
+  const __m128 v_orientation = _mm_set1_ps(row.orientation);
+  const __m128 v_bins_per_degree = _mm_set1_ps(kBinsPerDegree);
+  const __m128 v_sin = _mm_set1_ps(row.sin_t);
+  const __m128 v_cos = _mm_set1_ps(row.cos_t);
+  const __m128 v_rbin_0 = _mm_set1_ps(row.rbin_0);
+  const __m128 v_cbin_0 = _mm_set1_ps(row.cbin_0);
+  const __m128 v_last = _mm_set1_ps(static_cast<float>(row.last) + 0.5f);
+  // min for 32-bit ints in SSE2 (pminsd is SSE4.1)
+  const auto min_epi32 = [](__m128i a, __m128i b) {
+    const __m128i a_greater = _mm_cmpgt_epi32(a, b);
+    return _mm_or_si128(_mm_and_si128(a_greater, b), _mm_andnot_si128(a_greater, a));
+  };
+  for (int j = row.first; j <= row.last; j += 4) {
+    const __m128 fj = _mm_cvtepi32_ps(_mm_setr_epi32(j, j + 1, j + 2, j + 3));
+    __m128 rbin = _mm_add_ps(v_rbin_0, _mm_mul_ps(fj, v_sin));
+    __m128 cbin = _mm_add_ps(v_cbin_0, _mm_mul_ps(fj, v_cos));
+    const __m128 inside =
+        _mm_and_ps(_mm_and_ps(_mm_and_ps(_mm_cmpgt_ps(rbin, minus_one), _mm_cmplt_ps(rbin, cells)),
+                              _mm_and_ps(_mm_cmpgt_ps(cbin, minus_one), _mm_cmplt_ps(cbin, cells))),
+                   _mm_cmplt_ps(fj, v_last));
+    rbin = _mm_and_ps(rbin, inside);
+    cbin = _mm_and_ps(cbin, inside);
+    const __m128 magnitude = _mm_and_ps(
+        _mm_mul_ps(_mm_loadu_ps(row.magnitude + j), _mm_loadu_ps(row.weight + j)), inside);
+    __m128 obin = _mm_add_ps(
+        _mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(row.angle_deg + j), v_orientation), v_bins_per_degree),
+        turn);
+    const __m128i r0 =
+        _mm_sub_epi32(min_epi32(_mm_cvttps_epi32(_mm_add_ps(rbin, one)), last_cell), one_i);
+    const __m128i c0 =
+        _mm_sub_epi32(min_epi32(_mm_cvttps_epi32(_mm_add_ps(cbin, one)), last_cell), one_i);
+    const __m128i o_turn = _mm_cvttps_epi32(obin);
+    rbin = _mm_sub_ps(rbin, _mm_cvtepi32_ps(r0));
+    cbin = _mm_sub_ps(cbin, _mm_cvtepi32_ps(c0));
+    obin = _mm_sub_ps(obin, _mm_cvtepi32_ps(o_turn));
+    const __m128i o0 = _mm_and_si128(o_turn, bin_mask);
+    // index = ((r0 + 1) (d + 2) + c0 + 1) 2 n + 2 o0, with small constant factors
+    const __m128i cell = _mm_add_epi32(
+        _mm_add_epi32(_mm_mullo_epi16(_mm_add_epi32(r0, one_i), _mm_set1_epi32(d + 2)), c0), one_i);
+    alignas(16) std::array<int, 4> index;
+    _mm_store_si128(
+        reinterpret_cast<__m128i*>(index.data()),
+        _mm_add_epi32(_mm_mullo_epi16(cell, _mm_set1_epi32(kCellStride)), _mm_add_epi32(o0, o0)));
+    const __m128 v_r1 = _mm_mul_ps(magnitude, rbin);
+    const __m128 v_r0 = _mm_sub_ps(magnitude, v_r1);
+    const __m128 v_rc11 = _mm_mul_ps(v_r1, cbin);
+    const __m128 v_rc10 = _mm_sub_ps(v_r1, v_rc11);
+    const __m128 v_rc01 = _mm_mul_ps(v_r0, cbin);
+    const __m128 v_rc00 = _mm_sub_ps(v_r0, v_rc01);
+    const __m128 spatial[4] = {v_rc00, v_rc01, v_rc10, v_rc11};
+    // (lower, upper) bin weights of cell q: samples 0, 1 and samples 2, 3
+    __m128 pairs_01[4];
+    __m128 pairs_23[4];
+    for (std::size_t q = 0; q < 4; ++q) {
+      const __m128 upper = _mm_mul_ps(spatial[q], obin);
+      const __m128 lower = _mm_sub_ps(spatial[q], upper);
+      pairs_01[q] = _mm_unpacklo_ps(lower, upper);
+      pairs_23[q] = _mm_unpackhi_ps(lower, upper);
+    }
+    float* const bins_0 = row.histogram_of_first + index[0];
+    float* const bins_1 = row.histogram_of_second + index[1];
+    for (std::size_t q = 0; q < 4; ++q) {
+      add_pairs_sse2(bins_0 + kCellOffset[q], bins_1 + kCellOffset[q], pairs_01[q]);
+    }
+    float* const bins_2 = row.histogram_of_first + index[2];
+    float* const bins_3 = row.histogram_of_second + index[3];
+    for (std::size_t q = 0; q < 4; ++q) {
+      add_pairs_sse2(bins_2 + kCellOffset[q], bins_3 + kCellOffset[q], pairs_23[q]);
+    }
+  }
+}
+
+#endif  // __SSE2__
+
+#if EKFSLAM_DESCRIPTORS_AVX2
+
+__attribute__((target("avx2"))) inline void add_pairs_avx2(float* a, float* b, __m128 pairs) {
+  __m128 bins = _mm_loadl_pi(_mm_setzero_ps(), reinterpret_cast<const __m64*>(a));
+  bins = _mm_add_ps(_mm_loadh_pi(bins, reinterpret_cast<const __m64*>(b)), pairs);
+  _mm_storel_pi(reinterpret_cast<__m64*>(a), bins);
+  _mm_storeh_pi(reinterpret_cast<__m64*>(b), bins);
+}
+
+// add_samples_sse2 eight samples at a time (no FMA: the same roundings, the same
+// order of the adds into each bin, so the same descriptors). The last group runs past
+// `last` by up to 7 columns (masked out).
+__attribute__((target("avx2"))) void add_samples_avx2(const SampleRow& row) {
+  constexpr int d = kCells;
+  constexpr int n = kOrientationBins;
+  const __m256 minus_one = _mm256_set1_ps(-1.0f);
+  const __m256 cells = _mm256_set1_ps(static_cast<float>(d));
+  const __m256 one = _mm256_set1_ps(1.0f);
+  const __m256i last_cell = _mm256_set1_epi32(d);
+  const __m256i one_i = _mm256_set1_epi32(1);
+  const __m256i bin_mask = _mm256_set1_epi32(n - 1);
+  const __m256 turn = _mm256_set1_ps(static_cast<float>(n));
+  const __m256 v_orientation = _mm256_set1_ps(row.orientation);
+  const __m256 v_bins_per_degree = _mm256_set1_ps(kBinsPerDegree);
+  const __m256 v_sin = _mm256_set1_ps(row.sin_t);
+  const __m256 v_cos = _mm256_set1_ps(row.cos_t);
+  const __m256 v_rbin_0 = _mm256_set1_ps(row.rbin_0);
+  const __m256 v_cbin_0 = _mm256_set1_ps(row.cbin_0);
+  const __m256 v_last = _mm256_set1_ps(static_cast<float>(row.last) + 0.5f);
+  const __m256i lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  for (int j = row.first; j <= row.last; j += 8) {
+    const __m256 fj = _mm256_cvtepi32_ps(_mm256_add_epi32(_mm256_set1_epi32(j), lanes));
+    __m256 rbin = _mm256_add_ps(v_rbin_0, _mm256_mul_ps(fj, v_sin));
+    __m256 cbin = _mm256_add_ps(v_cbin_0, _mm256_mul_ps(fj, v_cos));
+    const __m256 inside =
+        _mm256_and_ps(_mm256_and_ps(_mm256_and_ps(_mm256_cmp_ps(rbin, minus_one, _CMP_GT_OS),
+                                                  _mm256_cmp_ps(rbin, cells, _CMP_LT_OS)),
+                                    _mm256_and_ps(_mm256_cmp_ps(cbin, minus_one, _CMP_GT_OS),
+                                                  _mm256_cmp_ps(cbin, cells, _CMP_LT_OS))),
+                      _mm256_cmp_ps(fj, v_last, _CMP_LT_OS));
+    rbin = _mm256_and_ps(rbin, inside);
+    cbin = _mm256_and_ps(cbin, inside);
+    const __m256 magnitude = _mm256_and_ps(
+        _mm256_mul_ps(_mm256_loadu_ps(row.magnitude + j), _mm256_loadu_ps(row.weight + j)), inside);
+    __m256 obin = _mm256_add_ps(
+        _mm256_mul_ps(_mm256_sub_ps(_mm256_loadu_ps(row.angle_deg + j), v_orientation),
+                      v_bins_per_degree),
+        turn);
+    const __m256i r0 = _mm256_sub_epi32(
+        _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_add_ps(rbin, one)), last_cell), one_i);
+    const __m256i c0 = _mm256_sub_epi32(
+        _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_add_ps(cbin, one)), last_cell), one_i);
+    const __m256i o_turn = _mm256_cvttps_epi32(obin);
+    rbin = _mm256_sub_ps(rbin, _mm256_cvtepi32_ps(r0));
+    cbin = _mm256_sub_ps(cbin, _mm256_cvtepi32_ps(c0));
+    obin = _mm256_sub_ps(obin, _mm256_cvtepi32_ps(o_turn));
+    const __m256i o0 = _mm256_and_si256(o_turn, bin_mask);
+    const __m256i cell = _mm256_add_epi32(
+        _mm256_add_epi32(_mm256_mullo_epi16(_mm256_add_epi32(r0, one_i), _mm256_set1_epi32(d + 2)),
+                         c0),
+        one_i);
+    alignas(32) std::array<int, 8> index;
+    _mm256_store_si256(reinterpret_cast<__m256i*>(index.data()),
+                       _mm256_add_epi32(_mm256_mullo_epi16(cell, _mm256_set1_epi32(kCellStride)),
+                                        _mm256_add_epi32(o0, o0)));
+    const __m256 v_r1 = _mm256_mul_ps(magnitude, rbin);
+    const __m256 v_r0 = _mm256_sub_ps(magnitude, v_r1);
+    const __m256 v_rc11 = _mm256_mul_ps(v_r1, cbin);
+    const __m256 v_rc10 = _mm256_sub_ps(v_r1, v_rc11);
+    const __m256 v_rc01 = _mm256_mul_ps(v_r0, cbin);
+    const __m256 v_rc00 = _mm256_sub_ps(v_r0, v_rc01);
+    const __m256 spatial[4] = {v_rc00, v_rc01, v_rc10, v_rc11};
+    // (lower, upper) bin weights of cell q for samples (0, 1), (2, 3), (4, 5), (6, 7)
+    __m128 pairs[4][4];
+    for (std::size_t q = 0; q < 4; ++q) {
+      const __m256 upper = _mm256_mul_ps(spatial[q], obin);
+      const __m256 lower = _mm256_sub_ps(spatial[q], upper);
+      const __m256 low = _mm256_unpacklo_ps(lower, upper);   // samples 0, 1 | 4, 5
+      const __m256 high = _mm256_unpackhi_ps(lower, upper);  // samples 2, 3 | 6, 7
+      pairs[0][q] = _mm256_castps256_ps128(low);
+      pairs[1][q] = _mm256_castps256_ps128(high);
+      pairs[2][q] = _mm256_extractf128_ps(low, 1);
+      pairs[3][q] = _mm256_extractf128_ps(high, 1);
+    }
+    for (std::size_t p = 0; p < 4; ++p) {
+      float* const bins_a = row.histogram_of_first + index[2 * p];
+      float* const bins_b = row.histogram_of_second + index[2 * p + 1];
+      for (std::size_t q = 0; q < 4; ++q) {
+        add_pairs_avx2(bins_a + kCellOffset[q], bins_b + kCellOffset[q], pairs[p][q]);
+      }
+    }
+  }
+}
+
+#endif  // EKFSLAM_DESCRIPTORS_AVX2
 
 }  // namespace
 
 SiftDescriptorExtractor::SiftDescriptorExtractor(const SiftDescriptorOptions& options)
     : options_(options) {
+#if EKFSLAM_DESCRIPTORS_AVX2
+  use_avx2_ = options_.allow_avx2 && __builtin_cpu_supports("avx2");
+#endif
   if (!(options_.scale > 0.0) || !std::isfinite(options_.scale) || options_.scale > 64.0) {
     throw std::invalid_argument("SiftDescriptorExtractor: scale must be in (0, 64] px");
   }
@@ -56,7 +324,8 @@ SiftDescriptorExtractor::SiftDescriptorExtractor(const SiftDescriptorOptions& op
   const float descriptor_exp_scale = -1.0f / (kCells * kCells * 0.5f * cell_width * cell_width);
   // Descriptor weights as a (2R+1)^2 table, contiguous along rows for the sample loop.
   const int descriptor_side = 2 * descriptor_radius_ + 1;
-  descriptor_weight_.resize(static_cast<std::size_t>(descriptor_side * descriptor_side));
+  // Padded by a group of eight samples: describe()'s vector loops read past the last row.
+  descriptor_weight_.assign(static_cast<std::size_t>(descriptor_side * descriptor_side + 8), 0.0f);
   for (int i = -descriptor_radius_; i <= descriptor_radius_; ++i) {
     for (int j = -descriptor_radius_; j <= descriptor_radius_; ++j) {
       descriptor_weight_[static_cast<std::size_t>((i + descriptor_radius_) * descriptor_side + j +
@@ -94,6 +363,8 @@ void SiftDescriptorExtractor::prepare(const cv::Mat& grey) {
   cv::Sobel(smoothed_, dx, CV_32F, 1, 0, 1);
   cv::Sobel(smoothed_, dy, CV_32F, 0, 1, 1, -1.0);
   cv::cartToPolar(dx, dy, magnitude_, angle_deg_, true);
+  // describe() reads a few floats past a row's end into the next row.
+  CV_Assert(magnitude_.isContinuous() && angle_deg_.isContinuous());
 }
 
 float SiftDescriptorExtractor::dominant_orientation(int x, int y) const {
@@ -155,25 +426,24 @@ void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out
   const float radians = orientation * std::numbers::pi_v<float> / 180.0f;
   const float cos_t = std::cos(radians) / cell_width;
   const float sin_t = std::sin(radians) / cell_width;
-  constexpr float bins_per_degree = n / 360.0f;
+  const float inverse_sin = std::abs(sin_t) < 1e-12f ? 0.0f : 1.0f / sin_t;
+  const float inverse_cos = std::abs(cos_t) < 1e-12f ? 0.0f : 1.0f / cos_t;
 
-  constexpr int histogram_length = (d + 2) * (d + 2) * (n + 2);
-  // Two histograms for alternate columns (see dominant_orientation), summed below.
-  std::array<float, 2 * histogram_length> histograms{};
+  // Two histograms for alternate columns (see SampleRow), summed below.
+  std::array<float, 2 * kHistogramLength> histograms{};
   const int radius = descriptor_radius_;
   const int i_begin = std::max(-radius, 1 - y);
   const int i_end = std::min(radius, magnitude_.rows - 2 - y);
   const int j_begin = std::max(-radius, 1 - x);
   const int j_end = std::min(radius, magnitude_.cols - 2 - x);
-  // Per-sample bins and weights of one row of the support (at most 2 radius + 1).
-  thread_local SampleRow sample_row;
-  sample_row.resize(static_cast<std::size_t>(2 * radius + 1));
-  // Plain pointers: the loops below must not go through the thread_local's guard.
-  float* const sample_weights = sample_row.weights.data();
-  int* const sample_index = sample_row.index.data();
+  // The vector loops run past a row's last sample by up to 7 columns (lanes masked
+  // out): past the image border into the next row (the support's last row is at most
+  // the image's last but one, and the AVX2 loop is used on images of >= 8 columns
+  // only), and past the weight table's last row into its padding.
+#if EKFSLAM_DESCRIPTORS_AVX2
+  const bool avx2 = use_avx2_ && magnitude_.cols >= 8;
+#endif
   for (int i = i_begin; i <= i_end; ++i) {
-    const float* magnitude_row = magnitude_.ptr<float>(y + i) + x;
-    const float* angle_row = angle_deg_.ptr<float>(y + i) + x;
     // Sample position in cell units on the rotated grid (the 0.5 centres cells):
     // rbin = rbin_0 + j sin_t, cbin = cbin_0 + j cos_t, both linear in j, so the
     // columns inside the (d+1)-cell square are one interval per row.
@@ -182,158 +452,61 @@ void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out
     const float cbin_0 = -fi * sin_t + d / 2 - 0.5f;
     int first = j_begin;
     int last = j_end;
-    const auto clip = [&](float start, float slope) {
+    // A superset of the columns inside is enough, as the sample loop gives the others
+    // weight 0: truncation toward zero with one column of margin instead of ceil and
+    // floor (calls without SSE4.1).
+    const auto clip = [&](float start, float slope, float inverse_slope) {
       if (std::abs(slope) < 1e-12f) {
         if (!(start > -1.0f && start < d)) last = first - 1;
         return;
       }
-      float low = (-1.0f - start) / slope;
-      float high = (static_cast<float>(d) - start) / slope;
+      float low = (-1.0f - start) * inverse_slope;
+      float high = (static_cast<float>(d) - start) * inverse_slope;
       if (low > high) std::swap(low, high);
       // Clamp before converting: a shallow slope puts the ends far outside int.
       const auto bound = static_cast<float>(radius + 1);
-      first = std::max(first, static_cast<int>(std::ceil(std::clamp(low, -bound, bound))));
-      last = std::min(last, static_cast<int>(std::floor(std::clamp(high, -bound, bound))));
+      first = std::max(first, static_cast<int>(std::clamp(low, -bound, bound)) - 1);
+      last = std::min(last, static_cast<int>(std::clamp(high, -bound, bound)) + 1);
     };
-    clip(rbin_0, sin_t);
-    clip(cbin_0, cos_t);
+    clip(rbin_0, sin_t, inverse_sin);
+    clip(cbin_0, cos_t, inverse_cos);
     if (last < first) continue;
-    // Two passes over the row: the first computes every sample's cell and its eight
-    // trilinear weights without branches (four samples at a time with SSE2), the
-    // second only adds them into the histograms, two orientation bins per add.
-    const int count = last - first + 1;
-    const float* weight_row = descriptor_weight_.data() + (i + radius) * (2 * radius + 1) + radius;
-    int k = 0;
-#if defined(__SSE2__)
-    {
-      const __m128 minus_one = _mm_set1_ps(-1.0f);
-      const __m128 cells = _mm_set1_ps(static_cast<float>(d));
-      const __m128 one = _mm_set1_ps(1.0f);
-      const __m128i last_cell = _mm_set1_epi32(d);
-      const __m128i one_i = _mm_set1_epi32(1);
-      const __m128i bin_mask = _mm_set1_epi32(n - 1);
-      const __m128 turn = _mm_set1_ps(static_cast<float>(n));
-      const __m128 v_orientation = _mm_set1_ps(orientation);
-      const __m128 v_bins_per_degree = _mm_set1_ps(bins_per_degree);
-      const __m128 v_sin = _mm_set1_ps(sin_t);
-      const __m128 v_cos = _mm_set1_ps(cos_t);
-      const __m128 v_rbin_0 = _mm_set1_ps(rbin_0);
-      const __m128 v_cbin_0 = _mm_set1_ps(cbin_0);
-      // min for 32-bit ints in SSE2 (pminsd is SSE4.1)
-      const auto min_epi32 = [](__m128i a, __m128i b) {
-        const __m128i a_greater = _mm_cmpgt_epi32(a, b);
-        return _mm_or_si128(_mm_and_si128(a_greater, b), _mm_andnot_si128(a_greater, a));
-      };
-      for (; k + 4 <= count; k += 4) {
-        const int j = first + k;
-        const __m128 fj = _mm_cvtepi32_ps(_mm_setr_epi32(j, j + 1, j + 2, j + 3));
-        __m128 rbin = _mm_add_ps(v_rbin_0, _mm_mul_ps(fj, v_sin));
-        __m128 cbin = _mm_add_ps(v_cbin_0, _mm_mul_ps(fj, v_cos));
-        const __m128 inside =
-            _mm_and_ps(_mm_and_ps(_mm_cmpgt_ps(rbin, minus_one), _mm_cmplt_ps(rbin, cells)),
-                       _mm_and_ps(_mm_cmpgt_ps(cbin, minus_one), _mm_cmplt_ps(cbin, cells)));
-        rbin = _mm_and_ps(rbin, inside);
-        cbin = _mm_and_ps(cbin, inside);
-        const __m128 magnitude = _mm_and_ps(
-            _mm_mul_ps(_mm_loadu_ps(magnitude_row + j), _mm_loadu_ps(weight_row + j)), inside);
-        __m128 obin = _mm_add_ps(
-            _mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(angle_row + j), v_orientation), v_bins_per_degree),
-            turn);
-        const __m128i r0 =
-            _mm_sub_epi32(min_epi32(_mm_cvttps_epi32(_mm_add_ps(rbin, one)), last_cell), one_i);
-        const __m128i c0 =
-            _mm_sub_epi32(min_epi32(_mm_cvttps_epi32(_mm_add_ps(cbin, one)), last_cell), one_i);
-        const __m128i o_turn = _mm_cvttps_epi32(obin);
-        rbin = _mm_sub_ps(rbin, _mm_cvtepi32_ps(r0));
-        cbin = _mm_sub_ps(cbin, _mm_cvtepi32_ps(c0));
-        obin = _mm_sub_ps(obin, _mm_cvtepi32_ps(o_turn));
-        const __m128i o0 = _mm_and_si128(o_turn, bin_mask);
-        // index = ((r0 + 1) (d + 2) + c0 + 1) (n + 2) + o0, with small constant factors
-        const __m128i cell = _mm_add_epi32(
-            _mm_add_epi32(_mm_mullo_epi16(_mm_add_epi32(r0, one_i), _mm_set1_epi32(d + 2)), c0),
-            one_i);
-        const __m128i index = _mm_add_epi32(_mm_mullo_epi16(cell, _mm_set1_epi32(n + 2)), o0);
-        _mm_storeu_si128(reinterpret_cast<__m128i*>(sample_index + k), index);
-        const __m128 v_r1 = _mm_mul_ps(magnitude, rbin);
-        const __m128 v_r0 = _mm_sub_ps(magnitude, v_r1);
-        const __m128 v_rc11 = _mm_mul_ps(v_r1, cbin);
-        const __m128 v_rc10 = _mm_sub_ps(v_r1, v_rc11);
-        const __m128 v_rc01 = _mm_mul_ps(v_r0, cbin);
-        const __m128 v_rc00 = _mm_sub_ps(v_r0, v_rc01);
-        const __m128 spatial[4] = {v_rc00, v_rc01, v_rc10, v_rc11};
-        float* sample = sample_weights + 8 * k;
-        for (int q = 0; q < 4; ++q) {
-          const __m128 upper = _mm_mul_ps(spatial[q], obin);
-          const __m128 lower = _mm_sub_ps(spatial[q], upper);
-          const __m128 pairs_01 = _mm_unpacklo_ps(lower, upper);  // samples 0, 1
-          const __m128 pairs_23 = _mm_unpackhi_ps(lower, upper);  // samples 2, 3
-          _mm_storel_pi(reinterpret_cast<__m64*>(sample + 2 * q), pairs_01);
-          _mm_storeh_pi(reinterpret_cast<__m64*>(sample + 8 + 2 * q), pairs_01);
-          _mm_storel_pi(reinterpret_cast<__m64*>(sample + 16 + 2 * q), pairs_23);
-          _mm_storeh_pi(reinterpret_cast<__m64*>(sample + 24 + 2 * q), pairs_23);
-        }
-      }
+    // Each sample's cell (r0, c0), orientation bin o0 and its eight trilinear weights,
+    // added into cells (r0, c0), (r0, c0 + 1), (r0 + 1, c0), (r0 + 1, c0 + 1) of the
+    // padded histogram, one (lower, upper) pair per cell.
+    const SampleRow row{magnitude_.ptr<float>(y + i) + x,
+                        angle_deg_.ptr<float>(y + i) + x,
+                        descriptor_weight_.data() + (i + radius) * (2 * radius + 1) + radius,
+                        first,
+                        last,
+                        rbin_0,
+                        cbin_0,
+                        sin_t,
+                        cos_t,
+                        orientation,
+                        histograms.data() + (first & 1) * kHistogramLength,
+                        histograms.data() + ((first + 1) & 1) * kHistogramLength};
+#if EKFSLAM_DESCRIPTORS_AVX2
+    if (avx2) {
+      add_samples_avx2(row);
+      continue;
     }
 #endif
-    for (; k < count; ++k) {
-      const int j = first + k;
-      const auto fj = static_cast<float>(j);
-      float rbin = rbin_0 + fj * sin_t;
-      float cbin = cbin_0 + fj * cos_t;
-      // Rounding at the interval ends: the padded histogram holds (-1, d) only; a
-      // sample outside gets weight 0.
-      const bool inside = rbin > -1.0f && rbin < d && cbin > -1.0f && cbin < d;
-      rbin = inside ? rbin : 0.0f;
-      cbin = inside ? cbin : 0.0f;
-      const float magnitude = inside ? magnitude_row[j] * weight_row[j] : 0.0f;
-      // in (0, 2n): the angle difference plus one turn
-      float obin = (angle_row[j] - orientation) * bins_per_degree + static_cast<float>(n);
-      // floor by truncation of positive values (std::floor is a call without SSE4.1);
-      // rbin + 1 may round up to d + 1 just below d: clamp.
-      const int r0 = std::min(static_cast<int>(rbin + 1.0f), d) - 1;
-      const int c0 = std::min(static_cast<int>(cbin + 1.0f), d) - 1;
-      const int o_turn = static_cast<int>(obin);
-      rbin -= static_cast<float>(r0);
-      cbin -= static_cast<float>(c0);
-      obin -= static_cast<float>(o_turn);
-      const int o0 = o_turn & (n - 1);
-      static_assert((n & (n - 1)) == 0, "orientation bins wrap by a mask");
-      sample_index[k] = ((r0 + 1) * (d + 2) + c0 + 1) * (n + 2) + o0;
-      const float v_r1 = magnitude * rbin;
-      const float v_r0 = magnitude - v_r1;
-      const float v_rc11 = v_r1 * cbin;
-      const float v_rc10 = v_r1 - v_rc11;
-      const float v_rc01 = v_r0 * cbin;
-      const float v_rc00 = v_r0 - v_rc01;
-      const std::array<float, 4> spatial{v_rc00, v_rc01, v_rc10, v_rc11};
-      float* sample = sample_weights + 8 * k;
-      for (int q = 0; q < 4; ++q) {
-        sample[2 * q + 1] = spatial[static_cast<std::size_t>(q)] * obin;
-        sample[2 * q] = spatial[static_cast<std::size_t>(q)] - sample[2 * q + 1];
-      }
-    }
-    // Cells (r0, c0), (r0, c0 + 1), (r0 + 1, c0), (r0 + 1, c0 + 1) of the padded
-    // histogram; each gets the pair of bins o0, o0 + 1 (o0 + 1 = n is a guard bin).
-    constexpr std::array<int, 4> cell_offset{0, n + 2, (d + 2) * (n + 2), (d + 3) * (n + 2)};
-    for (k = 0; k < count; ++k) {
-      float* histogram = histograms.data() + ((first + k) & 1) * histogram_length + sample_index[k];
-      const float* w = sample_weights + 8 * k;
-      for (int q = 0; q < 4; ++q) {
-        float* bins = histogram + cell_offset[static_cast<std::size_t>(q)];
-        bins[0] += w[2 * q];
-        bins[1] += w[2 * q + 1];
-      }
-    }
+#if defined(__SSE2__)
+    add_samples_sse2(row);
+#else
+    add_samples_scalar(row, 0);
+#endif
   }
   float* histogram = histograms.data();
-  for (int k = 0; k < histogram_length; ++k) histogram[k] += histogram[k + histogram_length];
-  // Orientation bins are circular: fold the guard bins back.
+  for (int k = 0; k < kHistogramLength; ++k) histogram[k] += histogram[k + kHistogramLength];
+  // Bin k: the lower weights of bin k and the upper weights of bin k - 1 (circular).
   for (int i = 0; i < d; ++i) {
     for (int j = 0; j < d; ++j) {
-      const int index = ((i + 1) * (d + 2) + (j + 1)) * (n + 2);
-      histogram[index] += histogram[index + n];
-      histogram[index + 1] += histogram[index + n + 1];
-      for (int k = 0; k < n; ++k) out[(i * d + j) * n + k] = histogram[index + k];
+      const float* pairs = histogram + ((i + 1) * (d + 2) + (j + 1)) * kCellStride;
+      for (int k = 0; k < n; ++k) {
+        out[(i * d + j) * n + k] = pairs[2 * k] + pairs[2 * ((k + n - 1) % n) + 1];
+      }
     }
   }
   // Unit length, clip large entries (illumination saturation), unit length again.

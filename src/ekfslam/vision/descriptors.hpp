@@ -36,6 +36,10 @@ struct SiftDescriptorOptions {
   DescriptorOrientation orientation = DescriptorOrientation::kDominantGradient;
   /// Blur the camera is assumed to have already applied (SIFT's 0.5 px).
   double assumed_camera_blur = 0.5;
+  /// Use the AVX2 code paths where the CPU has AVX2 (chosen at run time; the build
+  /// needs no -march flag). They give the same descriptors as the SSE2 / scalar
+  /// fallback, which `false` forces (for testing it).
+  bool allow_avx2 = true;
 };
 
 struct SiftDescriptors {
@@ -74,6 +78,7 @@ class SiftDescriptorExtractor {
   SiftDescriptorOptions options_;
   int descriptor_radius_ = 0;
   int orientation_radius_ = 0;
+  bool use_avx2_ = false;
   std::vector<float> descriptor_weight_;   // (2R+1)^2, row-major from (-R, -R)
   std::vector<float> orientation_weight_;  // by i^2 + j^2
   cv::Mat smoothed_;
