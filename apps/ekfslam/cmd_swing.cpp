@@ -139,6 +139,23 @@ void register_swing_command(CLI::App& app) {
   cmd->add_option("--rate-psd", s.process_noise.swing_rate_psd,
                   "Swing-rate random walk density [rad^2/s^3]")
       ->capture_default_str();
+  cmd->add_option("--camera-position-psd", s.process_noise.camera_position_psd,
+                  "Camera position random walk density (mount vibration) [m^2/s]")
+      ->capture_default_str();
+  cmd->add_option("--camera-rotation-psd", s.process_noise.camera_rotation_psd,
+                  "Camera rotation random walk density (mount vibration) [rad^2/s]")
+      ->capture_default_str();
+  cmd->add_option("--axis-psd", s.process_noise.axis_angle_psd,
+                  "Axis inclination / azimuth random walk density [rad^2/s]")
+      ->capture_default_str();
+  cmd->add_option("--axis-std-floor", s.axis_fit.min_axis_std_rad,
+                  "Floor on the calibrated axis angles' standard deviation [rad]")
+      ->capture_default_str();
+  cmd->add_option("--centre-std-floor", s.axis_fit.min_centre_std_m,
+                  "Floor on the calibrated rotation centre's standard deviation [m]")
+      ->capture_default_str();
+  cmd->add_flag("!--unweighted-calibration", s.weight_calibration_poses,
+                "Axis fit: every calibration pose with equal weight (default: by its variance)");
   cmd->add_option("--outlier-factor", s.pose.outlier_factor,
                   "Geometric verification: discard residuals above this times the mean")
       ->capture_default_str();

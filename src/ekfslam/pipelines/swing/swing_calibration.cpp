@@ -18,12 +18,34 @@ namespace {
 
 constexpr double kDegree = std::numbers::pi / 180.0;
 
+// 1 + 2 sum_k rho_k over the initial positive lags of the residual series' autocorrelation
+// (Geyer's initial positive sequence): how many times the variance of a mean exceeds the
+// white-noise sigma^2 / n when successive residuals are correlated. The calibration poses
+// are tracked against a few clusters, whose structure errors (one stereo keyframe each)
+// every pose against that cluster shares, so their residuals correlate over tens of frames.
+double correlation_inflation(const std::vector<Eigen::Vector3d>& residuals) {
+  const std::size_t n = residuals.size();
+  double variance = 0.0;
+  for (const Eigen::Vector3d& r : residuals) variance += r.squaredNorm();
+  if (!(variance > 0.0) || n < 3) return 1.0;
+  double factor = 1.0;
+  for (std::size_t lag = 1; lag < n / 2; ++lag) {
+    double covariance = 0.0;
+    for (std::size_t i = 0; i + lag < n; ++i) covariance += residuals[i].dot(residuals[i + lag]);
+    const double rho = covariance / variance;
+    if (rho <= 0.0) break;
+    factor += 2.0 * rho;
+  }
+  return factor;
+}
+
 }  // namespace
 
 SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations,
                             const std::vector<Eigen::Vector3d>& camera_positions,
                             const SwingAxisFitOptions& options,
-                            const std::optional<Eigen::Vector3d>& down_hint) {
+                            const std::optional<Eigen::Vector3d>& down_hint,
+                            const std::vector<double>& rotation_variances) {
   const std::size_t n = camera_rotations.size();
   if (n != camera_positions.size()) {
     throw std::invalid_argument("fit_swing_axis: " + std::to_string(n) + " rotations but " +
@@ -38,6 +60,32 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
       throw std::invalid_argument("fit_swing_axis: non-finite pose " + std::to_string(i));
     }
   }
+  if (!rotation_variances.empty() && rotation_variances.size() != n) {
+    throw std::invalid_argument("fit_swing_axis: " + std::to_string(n) + " poses but " +
+                                std::to_string(rotation_variances.size()) +
+                                " rotation variances");
+  }
+  // Relative weights 1 / variance, normalised to mean 1 (pose 0, the reference, has
+  // variance 0 and a zero rotation vector: it gets the mean weight).
+  std::vector<double> weight(n, 1.0);
+  if (!rotation_variances.empty()) {
+    double sum = 0.0;
+    std::size_t count = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double v = rotation_variances[i];
+      if (!std::isfinite(v) || v < 0.0) {
+        throw std::invalid_argument("fit_swing_axis: rotation variance of pose " +
+                                    std::to_string(i) + " is negative or not finite");
+      }
+      weight[i] = v > 0.0 ? 1.0 / v : 0.0;
+      if (v > 0.0) {
+        sum += weight[i];
+        ++count;
+      }
+    }
+    const double mean = count > 0 ? sum / static_cast<double>(count) : 1.0;
+    for (std::size_t i = 0; i < n; ++i) weight[i] = weight[i] > 0.0 ? weight[i] / mean : 1.0;
+  }
   if (down_hint && (!down_hint->allFinite() || down_hint->norm() == 0.0)) {
     throw std::invalid_argument("fit_swing_axis: down hint must be finite and non-zero");
   }
@@ -49,7 +97,7 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
   for (std::size_t i = 0; i < n; ++i) {
     relative[i] = so3::log(camera_rotations[i] * reference_rotation.transpose());
-    scatter += relative[i] * relative[i].transpose();
+    scatter += weight[i] * relative[i] * relative[i].transpose();
   }
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(scatter);
   Eigen::Vector3d axis = eigen.eigenvectors().col(2).normalized();
@@ -93,9 +141,9 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   double normal_residual2 = 0.0;
   double rotation_residual2 = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
-    sum_alpha2 += alpha[i] * alpha[i];
+    sum_alpha2 += weight[i] * alpha[i] * alpha[i];
     const Eigen::Vector3d normal_part = relative[i] - alpha[i] * axis;
-    normal_residual2 += normal_part.squaredNorm();
+    normal_residual2 += weight[i] * normal_part.squaredNorm();
     const Eigen::Vector3d misfit = so3::log(so3::exp(alpha[i] * axis).transpose() *
                                             camera_rotations[i] * reference_rotation.transpose());
     rotation_residual2 += misfit.squaredNorm();
@@ -103,7 +151,12 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   const double normal_dof = std::max(1.0, 2.0 * static_cast<double>(n - 1) - 2.0);
   const double sigma_q2 = normal_residual2 / normal_dof;
   const Eigen::Matrix3d normal_projector = Eigen::Matrix3d::Identity() - axis * axis.transpose();
-  const Eigen::Matrix3d axis_covariance = sigma_q2 / sum_alpha2 * normal_projector;
+  std::vector<Eigen::Vector3d> normal_residuals(n);
+  for (std::size_t i = 0; i < n; ++i) normal_residuals[i] = relative[i] - alpha[i] * axis;
+  const double axis_inflation =
+      options.correlated_errors ? correlation_inflation(normal_residuals) : 1.0;
+  const Eigen::Matrix3d axis_covariance =
+      axis_inflation * sigma_q2 / sum_alpha2 * normal_projector;
 
   // Centre: o_r = o_0 + B u in the plane through o_0 normal to the axis (the component
   // along the axis is unobservable). o_i - o_r = R_i (o_0 - o_r) gives
@@ -130,16 +183,20 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   const Eigen::Vector3d centre = origin0 + basis * offset;
 
   double position_residual2 = 0.0;
+  std::vector<Eigen::Vector3d> position_residuals(n);
   for (std::size_t i = 0; i < n; ++i) {
     const Eigen::Vector3d predicted = centre + swing_rotation[i] * (origin0 - centre);
-    position_residual2 += (camera_positions[i] - predicted).squaredNorm();
+    position_residuals[i] = camera_positions[i] - predicted;
+    position_residual2 += position_residuals[i].squaredNorm();
   }
+  const double centre_inflation =
+      options.correlated_errors ? correlation_inflation(position_residuals) : 1.0;
   // Centre covariance sigma_p^2 (D^T D)^-1 with sigma_p^2 the residual variance per
   // coordinate (3 n equations, 2 unknowns; pose 0 fits exactly so 3 (n - 1) count).
   const double position_dof = std::max(1.0, 3.0 * static_cast<double>(n - 1) - 2.0);
   const double sigma_p2 = position_residual2 / position_dof;
   const Eigen::Matrix2d normal_matrix = design.transpose() * design;
-  const Eigen::Matrix2d offset_covariance = sigma_p2 * normal_matrix.inverse();
+  const Eigen::Matrix2d offset_covariance = centre_inflation * sigma_p2 * normal_matrix.inverse();
 
   SwingAxisFit fit;
   fit.centre = centre;
@@ -152,6 +209,8 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   fit.rms_residual_m = std::sqrt(position_residual2 / static_cast<double>(n));
   fit.rms_rotation_residual_rad = std::sqrt(rotation_residual2 / static_cast<double>(n));
   fit.swing_angles_rad = alpha;
+  fit.axis_covariance_inflation = axis_inflation;
+  fit.centre_covariance_inflation = centre_inflation;
 
   // (inclination, azimuth) from the tilt: da = A d(angles), A = d direction / d angles
   // (columns normal to a, |A_0| = 1, |A_1| = sin(inclination)): d(angles) = A^+ da.

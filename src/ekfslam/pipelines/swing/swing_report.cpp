@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -18,6 +20,16 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+// Standard deviations of (centre, inclination, azimuth): the centre's largest (m) and the
+// axis direction's tilt across each angle (deg; azimuth scaled by sin(inclination)).
+nlohmann::json axis_std_json(const Eigen::Matrix<double, 5, 5>& covariance, double inclination) {
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> centre(covariance.topLeftCorner<3, 3>());
+  return {{"centre_max_m", std::sqrt(std::max(0.0, centre.eigenvalues()(2)))},
+          {"inclination_deg", std::sqrt(std::max(0.0, covariance(3, 3))) * kRadToDeg},
+          {"azimuth_tilt_deg", std::sqrt(std::max(0.0, covariance(4, 4))) *
+                                   std::abs(std::sin(inclination)) * kRadToDeg}};
+}
 
 std::ofstream open_output(const fs::path& file) {
   std::ofstream out(file);
@@ -179,11 +191,13 @@ nlohmann::json swing_summary_json(const SwingSlamResult& result,
         {"radius_m", result.fit.radius},
         {"span_deg", result.fit.span_rad * kRadToDeg},
         {"rms_residual_m", result.fit.rms_residual_m},
+        {"std", axis_std_json(result.fit.covariance, result.fit.inclination)},
     };
     summary["final_axis"] = {
         {"centre", vec(result.centre)},
         {"direction", vec(result.axis)},
         {"swing_rate_deg_per_s", result.swing_rate * kRadToDeg},
+        {"std", axis_std_json(result.axis_covariance, result.inclination)},
     };
   }
   if (errors) {

@@ -98,6 +98,7 @@ struct CalibrationPose {
   Matrix3d rotation = Matrix3d::Identity();
   Vector3d position = Vector3d::Zero();
   Matrix3d position_covariance = Matrix3d::Zero();
+  double rotation_variance = 0.0;  // mean per axis (rad^2), for the axis fit's weights
   std::size_t result_index = 0;  // into result.frames
 };
 
@@ -154,6 +155,9 @@ class SwingSlamRunner {
   // Calibration phase: cluster world origins and their covariances (chained poses).
   std::vector<Vector3d> origins_;
   std::vector<Matrix3d> origin_covariances_;
+  // Calibration: mean per-axis variance of each cluster's orientation (rad^2), 0 for the
+  // reference; a chained cluster inherits the pose it was made from.
+  std::vector<double> orientation_variances_;
   std::vector<CalibrationPose> calibration_;
   bool world_defined_ = false;
   std::optional<Vector3d> first_rotation_direction_;
@@ -264,8 +268,9 @@ void SwingSlamRunner::calibration_frame(const SwingSequenceFrame& frame, SwingFr
         world_defined_ = true;
         origins_.push_back(Vector3d::Zero());
         origin_covariances_.push_back(Matrix3d::Zero());
+        orientation_variances_.push_back(0.0);
         pose = CalibrationPose{true, Matrix3d::Identity(), Vector3d::Zero(), Matrix3d::Zero(),
-                               result_.frames.size()};
+                               0.0, result_.frames.size()};
         out.measured = true;
         out.matches = static_cast<int>(clusters_.front().size());
       } else {
@@ -307,6 +312,8 @@ void SwingSlamRunner::calibration_frame(const SwingSequenceFrame& frame, SwingFr
             pose.rotation *
                 (c.topLeftCorner<3, 3>() + hz * c.bottomRightCorner<3, 3>() * hz.transpose()) *
                 pose.rotation.transpose();
+        pose.rotation_variance = orientation_variances_[chosen->cluster] +
+                                 c.bottomRightCorner<3, 3>().trace() / 3.0;
         out.measured = true;
         out.matches = chosen->pose.inlier_count;
         out.clusters_measured = static_cast<int>(measurements.size());
@@ -314,6 +321,7 @@ void SwingSlamRunner::calibration_frame(const SwingSequenceFrame& frame, SwingFr
         if (!any_well_tracked && add_cluster(frame.index, features, pose.rotation)) {
           origins_.push_back(pose.position);
           origin_covariances_.push_back(pose.position_covariance);
+          orientation_variances_.push_back(pose.rotation_variance);
         }
       } else {
         ++lost_count_;
@@ -357,17 +365,21 @@ bool SwingSlamRunner::calibration_done(const SwingFrameResult& out) {
 bool SwingSlamRunner::finish_calibration() {
   std::vector<Matrix3d> rotations;
   std::vector<Vector3d> positions;
+  std::vector<double> rotation_variances;
   for (const CalibrationPose& pose : calibration_) {
     if (!pose.valid) continue;
     rotations.push_back(pose.rotation);
     positions.push_back(pose.position);
+    rotation_variances.push_back(pose.rotation_variance);
   }
   Vector3d centroid = Vector3d::Zero();
   for (const Vector3d& p : clusters_.front().points) centroid += p;
   centroid /= static_cast<double>(clusters_.front().size());
   SwingAxisFit fit;
   try {
-    fit = fit_swing_axis(rotations, positions, options_.axis_fit, centroid);
+    fit = fit_swing_axis(rotations, positions, options_.axis_fit, centroid,
+                         options_.weight_calibration_poses ? rotation_variances
+                                                           : std::vector<double>{});
   } catch (const std::invalid_argument& e) {
     result_.failure =
         fmt::format("calibration over frames 0-{} failed: {}",
@@ -550,6 +562,7 @@ SwingSlamResult SwingSlamRunner::run() {
     result_.inclination = mean(9);
     result_.azimuth = mean(10);
     result_.swing_rate = mean(11);
+    result_.axis_covariance = ekf_->covariance_block(6, 6, 5, 5);
     result_.axis = models::swing_axis_direction(result_.inclination, result_.azimuth);
   }
   for (std::size_t k = 0; k < clusters_.size(); ++k) {

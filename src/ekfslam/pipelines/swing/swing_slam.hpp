@@ -98,6 +98,9 @@ struct SwingSlamOptions {
   /// fit of all matches (no residual test, no variance-factor test).
   bool geometric_verification = true;
   SwingAxisFitOptions axis_fit;
+  /// Weight the calibration poses in the axis fit by their rotation variance (the cluster
+  /// fit's, plus the chained cluster's orientation variance).
+  bool weight_calibration_poses = true;
   /// Calibration end: a swing spanning at least this, then back within
   /// calibration_return_deg of the start and at rest (turning less than rest_rate_deg per
   /// frame) for rest_frames frames.
@@ -175,6 +178,8 @@ struct SwingSlamResult {
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
   Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();
   double inclination = 0.0, azimuth = 0.0, swing_rate = 0.0;
+  /// The filter's covariance of (centre x, y, z, inclination, azimuth) at the end.
+  Eigen::Matrix<double, 5, 5> axis_covariance = Eigen::Matrix<double, 5, 5>::Zero();
   std::vector<std::string> warnings;
   int updates = 0, rejected_updates = 0, clusters_created = 0, features_dropped = 0;
   double seconds = 0.0, cpu_seconds = 0.0;  ///< of the frame loop

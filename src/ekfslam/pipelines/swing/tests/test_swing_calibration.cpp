@@ -153,6 +153,52 @@ TEST(SwingCalibration, RefusesTooSmallSwing) {
   EXPECT_THROW(fit_swing_axis(arc.truth.rotations, two_positions), std::invalid_argument);
 }
 
+// Poses of unequal quality (every third 10x noisier, as when a cluster is tracked from
+// few matches far from its keyframe): weighting by the rotation variances beats the equal
+// weights over the seeds and keeps the axis NEES near its 2 dof.
+TEST(SwingCalibration, RotationVariancesWeightThePoses) {
+  const Arc arc = make_arc(200, 25.0);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  constexpr int kSeeds = 30;
+  const Eigen::Vector2d true_angles = models::swing_axis_angles(arc.axis.direction);
+  double weighted2 = 0.0, equal2 = 0.0, nees = 0.0;
+  for (int seed = 0; seed < kSeeds; ++seed) {
+    Poses noisy = arc.truth;
+    std::vector<double> variances(noisy.rotations.size(), 0.0);
+    for (std::size_t i = 1; i < noisy.rotations.size(); ++i) {
+      const double sigma = (i % 3 == 0 ? 1.0 : 0.1) * kDegree;
+      variances[i] = sigma * sigma;
+      noisy.rotations[i] =
+          so3::exp(sigma * Eigen::Vector3d(normal(rng), normal(rng), normal(rng))) *
+          noisy.rotations[i];
+    }
+    const SwingAxisFit weighted =
+        fit_swing_axis(noisy.rotations, noisy.positions, {}, std::nullopt, variances);
+    const SwingAxisFit equal = fit_swing_axis(noisy.rotations, noisy.positions);
+    weighted2 += std::pow(axis_angle_error_deg(weighted.direction, arc.axis.direction), 2);
+    equal2 += std::pow(axis_angle_error_deg(equal.direction, arc.axis.direction), 2);
+    const Eigen::Vector2d e(weighted.inclination - true_angles(0),
+                            weighted.azimuth - true_angles(1));
+    nees += e.dot(weighted.covariance.bottomRightCorner<2, 2>().inverse() * e);
+  }
+  const double weighted_rms = std::sqrt(weighted2 / kSeeds);
+  const double equal_rms = std::sqrt(equal2 / kSeeds);
+  nees /= kSeeds;
+  std::printf("axis rms error weighted %.4f deg, equal %.4f deg, weighted NEES %.2f (2)\n",
+              weighted_rms, equal_rms, nees);
+  // Inverse-variance weights: the noisy third carries 1/100 of the information, so the
+  // error is about that of the 133 good poses alone; equal weights are dominated by the
+  // 67 noisy ones (variance ~ (67 * 100 + 133) / 200^2 against 1 / 133): ~ 3x.
+  EXPECT_LT(weighted_rms, 0.6 * equal_rms);
+  EXPECT_GT(nees, 0.8);
+  EXPECT_LT(nees, 3.5);
+  std::vector<double> wrong_size(3, 1e-6);
+  EXPECT_THROW(fit_swing_axis(arc.truth.rotations, arc.truth.positions, {}, std::nullopt,
+                              wrong_size),
+               std::invalid_argument);
+}
+
 // Tracker-like pose noise (5 mm, 0.1 deg per pose, 200 poses over +-25 deg): errors within
 // 4 sigma of the fit's own covariance, and its normalised errors consistent over seeds.
 TEST(SwingCalibration, NoisyArcWithinItsCovariance) {

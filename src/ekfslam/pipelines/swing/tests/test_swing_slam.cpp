@@ -88,10 +88,10 @@ TEST_F(SwingSampleRun, CalibratesAtTheReturnToRest) {
 
 TEST_F(SwingSampleRun, AxisAndCentreNearAxisTxt) {
   ASSERT_TRUE(errors_->has_axis);
-  // Measured 0.51 deg and 0.016 m (arc rms 1.6 cm; 0.20 deg / 0.010 m before the
-  // stereo NCC change b0ac81d). Bounds: the geometry tests' noisy-arc
-  // scale (1 cm pose noise over a 50 deg arc at 4.6 m gives ~0.5 deg) with margin.
-  EXPECT_LT(errors_->axis_error_deg, 1.0);
+  // Measured 0.28 deg and 0.015 m with the poses weighted by their rotation variance
+  // (0.51 deg with equal weights). Bound: the 0.5 deg; the fit's own std is
+  // 0.14 deg, so 0.5 deg is ~3.5 sigma.
+  EXPECT_LT(errors_->axis_error_deg, 0.5);
   EXPECT_LT(errors_->centre_error_m, 0.05);
 }
 
