@@ -300,6 +300,24 @@ __attribute__((target("avx2"))) void add_samples_avx2(const SampleRow& row) {
   }
 }
 
+// The orientation histogram's bins and weighted magnitudes of eight pixels of a row
+// (the same arithmetic as dominant_orientation's scalar loop). Reads 8 floats at each
+// pointer.
+__attribute__((target("avx2"))) void orientation_samples_avx2(const float* magnitude,
+                                                              const float* angle_deg,
+                                                              const float* weight, int* bins,
+                                                              float* weighted) {
+  constexpr int n = kOrientationHistogramBins;
+  const __m256 bins_per_degree = _mm256_set1_ps(n / 360.0f);
+  __m256i bin = _mm256_cvttps_epi32(_mm256_add_ps(
+      _mm256_mul_ps(bins_per_degree, _mm256_loadu_ps(angle_deg)), _mm256_set1_ps(0.5f)));
+  // bin >= n: bin - n
+  const __m256i turn = _mm256_set1_epi32(n);
+  bin = _mm256_sub_epi32(bin, _mm256_andnot_si256(_mm256_cmpgt_epi32(turn, bin), turn));
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(bins), bin);
+  _mm256_storeu_ps(weighted, _mm256_mul_ps(_mm256_loadu_ps(weight), _mm256_loadu_ps(magnitude)));
+}
+
 #endif  // EKFSLAM_DESCRIPTORS_AVX2
 
 }  // namespace
@@ -335,9 +353,16 @@ SiftDescriptorExtractor::SiftDescriptorExtractor(const SiftDescriptorOptions& op
   }
   const float orientation_sigma = kOrientationSigmaPerSigma * sigma;
   const float orientation_exp_scale = -1.0f / (2.0f * orientation_sigma * orientation_sigma);
-  orientation_weight_.resize(2 * orientation_radius_ * orientation_radius_ + 1);
-  for (std::size_t r2 = 0; r2 < orientation_weight_.size(); ++r2) {
-    orientation_weight_[r2] = std::exp(static_cast<float>(r2) * orientation_exp_scale);
+  // As a (2R+1)^2 table like the descriptor's, padded by a group of eight pixels.
+  const int orientation_side = 2 * orientation_radius_ + 1;
+  orientation_weight_.assign(static_cast<std::size_t>(orientation_side * orientation_side + 8),
+                             0.0f);
+  for (int i = -orientation_radius_; i <= orientation_radius_; ++i) {
+    for (int j = -orientation_radius_; j <= orientation_radius_; ++j) {
+      orientation_weight_[static_cast<std::size_t>((i + orientation_radius_) * orientation_side +
+                                                   j + orientation_radius_)] =
+          std::exp(static_cast<float>(i * i + j * j) * orientation_exp_scale);
+    }
   }
 }
 
@@ -381,14 +406,35 @@ float SiftDescriptorExtractor::dominant_orientation(int x, int y) const {
   const int j_begin = std::max(-radius, 1 - x);
   const int j_end = std::min(radius, magnitude_.cols - 2 - x);
   constexpr float bins_per_degree = n / 360.0f;
+#if EKFSLAM_DESCRIPTORS_AVX2
+  // Reads up to 7 floats past a row's last pixel, as describe() does.
+  const bool avx2 = use_avx2_ && magnitude_.cols >= 8;
+#endif
   for (int i = i_begin; i <= i_end; ++i) {
     const float* magnitude_row = magnitude_.ptr<float>(y + i) + x;
     const float* angle_row = angle_deg_.ptr<float>(y + i) + x;
-    for (int j = j_begin; j <= j_end; ++j) {
+    const float* weight_row = orientation_weight_.data() + (i + radius) * (2 * radius + 1) + radius;
+    int j = j_begin;
+#if EKFSLAM_DESCRIPTORS_AVX2
+    if (avx2) {
+      // Bins and weights eight at a time; the adds stay scalar (a scatter).
+      for (; j <= j_end; j += 8) {
+        alignas(32) std::array<int, 8> bins;
+        alignas(32) std::array<float, 8> weighted;
+        orientation_samples_avx2(magnitude_row + j, angle_row + j, weight_row + j, bins.data(),
+                                 weighted.data());
+        const int lanes = std::min(8, j_end - j + 1);
+        for (int lane = 0; lane < lanes; ++lane) {
+          partial[(j + lane) & 1][bins[lane]] += weighted[lane];
+        }
+      }
+    }
+#endif
+    for (; j <= j_end; ++j) {
       // Round half up by truncation: angles are in [0, 360).
       int bin = static_cast<int>(bins_per_degree * angle_row[j] + 0.5f);
       if (bin >= n) bin -= n;
-      partial[j & 1][bin] += orientation_weight_[i * i + j * j] * magnitude_row[j];
+      partial[j & 1][bin] += weight_row[j] * magnitude_row[j];
     }
   }
   for (int k = 0; k < n; ++k) histogram[k] = partial[0][k] + partial[1][k];

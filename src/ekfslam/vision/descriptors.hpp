@@ -80,7 +80,7 @@ class SiftDescriptorExtractor {
   int orientation_radius_ = 0;
   bool use_avx2_ = false;
   std::vector<float> descriptor_weight_;   // (2R+1)^2, row-major from (-R, -R)
-  std::vector<float> orientation_weight_;  // by i^2 + j^2
+  std::vector<float> orientation_weight_;  // (2R+1)^2, row-major from (-R, -R)
   cv::Mat smoothed_;
   cv::Mat magnitude_;
   cv::Mat angle_deg_;
