@@ -318,6 +318,62 @@ __attribute__((target("avx2"))) void orientation_samples_avx2(const float* magni
   _mm256_storeu_ps(weighted, _mm256_mul_ps(_mm256_loadu_ps(weight), _mm256_loadu_ps(magnitude)));
 }
 
+// Central differences of one row of the smoothed image (y pointing up: up - down) as
+// magnitude and angle in degrees, [0, 360] (360 only just below the x axis, as
+// cv::cartToPolar). One pass instead of two cv::Sobel and cv::cartToPolar, with the
+// same arithmetic as OpenCV's AVX2 code: magnitude sqrt(fma(dx, dx, dy dy)),
+// fastAtan2's polynomial (~0.01 degree) with FMA. Columns 0 and cols - 1 (zero dx
+// under OpenCV's reflect-101 border) in scalar code; cols >= 10.
+__attribute__((target("avx2,fma"))) void gradient_polar_row_avx2(const float* up, const float* row,
+                                                                 const float* down, int cols,
+                                                                 float* magnitude,
+                                                                 float* angle_deg) {
+  // OpenCV's fastAtan2 coefficients (degrees).
+  constexpr auto to_degrees = static_cast<float>(180.0 / std::numbers::pi);
+  const __m256 p1 = _mm256_set1_ps(0.9997878412794807f * to_degrees);
+  const __m256 p3 = _mm256_set1_ps(-0.3258083974640975f * to_degrees);
+  const __m256 p5 = _mm256_set1_ps(0.1555786518463281f * to_degrees);
+  const __m256 p7 = _mm256_set1_ps(-0.04432655554792128f * to_degrees);
+  const __m256 eps = _mm256_set1_ps(static_cast<float>(std::numeric_limits<double>::epsilon()));
+  const __m256 abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const __m256 zero = _mm256_setzero_ps();
+  const __m256 deg_90 = _mm256_set1_ps(90.0f);
+  const __m256 deg_180 = _mm256_set1_ps(180.0f);
+  const __m256 deg_360 = _mm256_set1_ps(360.0f);
+  const auto polar = [&](__m256 dx, __m256 dy, float* m, float* a)
+      __attribute__((target("avx2,fma"))) {
+    _mm256_storeu_ps(m, _mm256_sqrt_ps(_mm256_fmadd_ps(dx, dx, _mm256_mul_ps(dy, dy))));
+    const __m256 ax = _mm256_and_ps(dx, abs_mask);
+    const __m256 ay = _mm256_and_ps(dy, abs_mask);
+    const __m256 c =
+        _mm256_div_ps(_mm256_min_ps(ax, ay), _mm256_add_ps(_mm256_max_ps(ax, ay), eps));
+    const __m256 cc = _mm256_mul_ps(c, c);
+    __m256 angle = _mm256_mul_ps(
+        _mm256_fmadd_ps(_mm256_fmadd_ps(_mm256_fmadd_ps(cc, p7, p5), cc, p3), cc, p1), c);
+    angle =
+        _mm256_blendv_ps(_mm256_sub_ps(deg_90, angle), angle, _mm256_cmp_ps(ax, ay, _CMP_GE_OQ));
+    angle =
+        _mm256_blendv_ps(angle, _mm256_sub_ps(deg_180, angle), _mm256_cmp_ps(dx, zero, _CMP_LT_OQ));
+    angle =
+        _mm256_blendv_ps(angle, _mm256_sub_ps(deg_360, angle), _mm256_cmp_ps(dy, zero, _CMP_LT_OQ));
+    _mm256_storeu_ps(a, angle);
+  };
+  // Columns 1 .. cols - 2, the last group moved back to end at cols - 2.
+  for (int x = 1;; x += 8) {
+    x = std::min(x, cols - 9);
+    polar(_mm256_sub_ps(_mm256_loadu_ps(row + x + 1), _mm256_loadu_ps(row + x - 1)),
+          _mm256_sub_ps(_mm256_loadu_ps(up + x), _mm256_loadu_ps(down + x)), magnitude + x,
+          angle_deg + x);
+    if (x == cols - 9) break;
+  }
+  for (const int x : {0, cols - 1}) {
+    // dx = 0: the angle is 90 or 270 degrees, or 0 where dy is 0 too.
+    const float dy = up[x] - down[x];
+    magnitude[x] = std::sqrt(dy * dy);
+    angle_deg[x] = dy > 0.0f ? 90.0f : dy < 0.0f ? 270.0f : 0.0f;
+  }
+}
+
 #endif  // EKFSLAM_DESCRIPTORS_AVX2
 
 }  // namespace
@@ -383,6 +439,21 @@ void SiftDescriptorExtractor::prepare(const cv::Mat& grey) {
       0.01));
   cv::GaussianBlur(grey_float, smoothed_, cv::Size(), blur, blur);
   // Central differences, y pointing up (OpenCV's SIFT convention).
+#if EKFSLAM_DESCRIPTORS_AVX2
+  if (use_avx2_ && smoothed_.cols >= 10 && smoothed_.rows >= 2) {
+    magnitude_.create(smoothed_.size(), CV_32F);
+    angle_deg_.create(smoothed_.size(), CV_32F);
+    const int rows = smoothed_.rows;
+    for (int y = 0; y < rows; ++y) {
+      // OpenCV's default border, reflect-101: row -1 is row 1, row `rows` is rows - 2.
+      gradient_polar_row_avx2(smoothed_.ptr<float>(y == 0 ? 1 : y - 1), smoothed_.ptr<float>(y),
+                              smoothed_.ptr<float>(y == rows - 1 ? rows - 2 : y + 1),
+                              smoothed_.cols, magnitude_.ptr<float>(y), angle_deg_.ptr<float>(y));
+    }
+    CV_Assert(magnitude_.isContinuous() && angle_deg_.isContinuous());
+    return;
+  }
+#endif
   cv::Mat dx;
   cv::Mat dy;
   cv::Sobel(smoothed_, dx, CV_32F, 1, 0, 1);
