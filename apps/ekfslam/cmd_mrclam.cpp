@@ -6,6 +6,7 @@
 #include <array>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
@@ -22,7 +23,38 @@ struct MrclamOptions {
   std::string calibration = "others";
   std::string out = "out/mrclam";
   bool table = false;
+  double ambiguity_ratio = 0.0;
+  double max_init_range = std::numeric_limits<double>::infinity();
+  double fusion_gate = 1.0;
+  bool withheld_not_tentative = false;
+  int seldom_seen_exempt = 0;
+  int fusion_gate_recent = 0;
 };
+
+double fused_share(const pipelines::MrclamSlamResult& result) {
+  return result.readings > 0
+             ? static_cast<double>(result.associated_readings) / static_cast<double>(result.readings)
+             : 0.0;
+}
+
+void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOptions& slam) {
+  slam.ambiguity_likelihood_ratio = options.ambiguity_ratio;
+  slam.max_initialization_range = options.max_init_range;
+  slam.fusion_gate_probability = options.fusion_gate;
+  slam.withheld_to_tentative = !options.withheld_not_tentative;
+  slam.seldom_seen_exempt_detections = options.seldom_seen_exempt;
+  slam.fusion_gate_recent_scans = options.fusion_gate_recent;
+}
+
+void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& entry) {
+  entry["withheld_readings"] = result.withheld_readings;
+  entry["fused_share_of_readings"] = fused_share(result);
+  entry["running_wrong_barcode_mapped"] = result.running_wrong_barcode_mapped;
+  entry["running_wrong_barcode_unmapped"] = result.running_wrong_barcode_unmapped;
+  entry["median_nis_running_right"] = result.median_nis_running_right;
+  entry["median_nis_running_wrong"] = result.median_nis_running_wrong;
+}
+
 
 double wrong_fraction(const pipelines::MrclamSlamResult& result) {
   return result.associated_readings > 0
@@ -39,10 +71,11 @@ void run_association_table(const MrclamOptions& options) {
              std::filesystem::path(options.dataset).filename().string());
   fmt::print("wrong = readings fused into a mapped landmark whose majority barcode differs from the reading's\n");
   fmt::print("ratio = unknown / known ATE of the same robot (aligned; raw in brackets)\n\n");
-  fmt::print("{:>5} | {:>14} | {:^46} | {:^46}\n", "", "known", "nn", "jcbb");
-  fmt::print("{:>5} | {:>14} | {:>14} {:>13} {:>7} {:>9} | {:>14} {:>13} {:>7} {:>9}\n", "robot",
-             "ATE al / raw", "ATE al / raw", "ratio", "wrong", "lm (dup)", "ATE al / raw", "ratio", "wrong",
-             "lm (dup)");
+  fmt::print("fused = readings fused into mapped landmarks / all landmark readings\n\n");
+  fmt::print("{:>5} | {:>14} | {:^52} | {:^52}\n", "", "known", "nn", "jcbb");
+  fmt::print("{:>5} | {:>14} | {:>14} {:>13} {:>7} {:>5} {:>9} | {:>14} {:>13} {:>7} {:>5} {:>9}\n", "robot",
+             "ATE al / raw", "ATE al / raw", "ratio", "wrong", "fused", "lm (dup)", "ATE al / raw", "ratio",
+             "wrong", "fused", "lm (dup)");
   std::array<double, 3> mean_aligned{}, mean_ratio{};
   std::array<double, 3> max_wrong{}, max_ratio{};
   const std::array<pipelines::MrclamAssociation, 3> methods = {
@@ -51,6 +84,7 @@ void run_association_table(const MrclamOptions& options) {
   for (int robot = 1; robot <= kMrclamRobotCount; ++robot) {
     pipelines::MrclamSlamOptions slam;
     slam.noise = pipelines::calibrate_mrclam_noise(dataset, pipelines::mrclam_other_robots(robot));
+    apply_unknown_options(options, slam);
     std::array<pipelines::MrclamRunMetrics, 3> metrics;
     std::string line = fmt::format("{:>5} |", robot);
     nlohmann::json row = {{"robot", robot}};
@@ -82,13 +116,14 @@ void run_association_table(const MrclamOptions& options) {
         entry["associated_readings"] = result.associated_readings;
         entry["wrong_associations"] = result.wrong_associations;
         entry["wrong_association_fraction"] = wrong;
+        add_diagnostics(result, entry);
         entry["duplicate_landmarks"] = result.duplicate_landmarks;
         entry["landmarks_removed"] = result.removed;
         entry["ate_ratio_to_known_aligned"] = ratio;
         entry["ate_ratio_to_known_raw"] = raw_ratio;
-        line += fmt::format(" {:>6.3f} / {:>5.3f} {:>5.2f} ({:>4.2f}) {:>6.2f}% {:>4} ({}) |", f.ate_aligned_rmse,
-                            f.ate_rmse, ratio, raw_ratio, 100.0 * wrong, result.landmarks.size(),
-                            result.duplicate_landmarks);
+        line += fmt::format(" {:>6.3f} / {:>5.3f} {:>5.2f} ({:>4.2f}) {:>6.2f}% {:>4.0f}% {:>4} ({}) |",
+                            f.ate_aligned_rmse, f.ate_rmse, ratio, raw_ratio, 100.0 * wrong,
+                            100.0 * fused_share(result), result.landmarks.size(), result.duplicate_landmarks);
       }
       row[pipelines::to_string(methods[m])] = entry;
     }
@@ -132,6 +167,7 @@ void run_mrclam(const MrclamOptions& options) {
     throw std::invalid_argument(fmt::format("--calibration '{}': use others, all or default", options.calibration));
   }
   if (!calibration_robots.empty()) slam.noise = pipelines::calibrate_mrclam_noise(dataset, calibration_robots);
+  apply_unknown_options(options, slam);
   slam.progress = [](double fraction) { fmt::print(stderr, "\rmrclam: {:3.0f} %", 100.0 * fraction); };
   const pipelines::MrclamSlamResult result = pipelines::run_mrclam_slam(dataset, options.robot, slam);
   fmt::print(stderr, "\rmrclam: 100 %\n");
@@ -217,6 +253,7 @@ void run_mrclam(const MrclamOptions& options) {
         "a reading fused into a mapped landmark whose label (the majority barcode of all readings the landmark "
         "received, tentative and fused) differs from the reading's barcode; fraction = wrong / associated_readings";
     summary["duplicate_landmarks"] = result.duplicate_landmarks;
+    add_diagnostics(result, summary);
   }
   summary["filter_seconds"] = result.filter_seconds;
   summary["events"] = result.events;
@@ -264,6 +301,27 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_flag("--table", options->table,
                 "Run every robot with known, nn and jcbb association and print the per-robot table "
                 "(wrong associations, ATE against known); writes OUT/association_table.json");
+  cmd->add_option("--ambiguity-ratio", options->ambiguity_ratio,
+                  "Unknown association: fuse a pairing only if no other landmark is at least 1/ratio as "
+                  "likely (0 = fuse every pairing)")
+      ->capture_default_str();
+  cmd->add_option("--max-init-range", options->max_init_range,
+                  "Unknown association: readings beyond this range [m] do not found landmarks")
+      ->capture_default_str();
+  cmd->add_option("--fusion-gate", options->fusion_gate,
+                  "Unknown association: fuse a paired reading only within this chi-square probability "
+                  "(1 = off); the others count as detections and go to the tentative stage")
+      ->capture_default_str();
+  cmd->add_flag("--withheld-not-tentative", options->withheld_not_tentative,
+                "Unknown association: readings held back by --fusion-gate do not go to the tentative stage");
+  cmd->add_option("--fusion-gate-recent", options->fusion_gate_recent,
+                  "Unknown association: --fusion-gate applies only to landmarks fused within this many "
+                  "scans (0 = always)")
+      ->capture_default_str();
+  cmd->add_option("--seldom-seen-exempt", options->seldom_seen_exempt,
+                  "Unknown association: landmarks with this many detections are never removed as seldom "
+                  "seen (0 = none)")
+      ->capture_default_str();
   cmd->callback([options] { run_mrclam(*options); });
 }
 

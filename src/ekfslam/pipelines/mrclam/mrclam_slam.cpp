@@ -365,6 +365,12 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   // update is weighted: one reading's spread, what the association tests, is unchanged.
   // No image holds two readings of one barcode (checked on the data).
   config.one_reading_per_landmark = true;
+  config.ambiguity_likelihood_ratio = options.ambiguity_likelihood_ratio;
+  config.max_initialization_range = options.max_initialization_range;
+  config.fusion_gate_probability = options.fusion_gate_probability;
+  config.withheld_to_tentative = options.withheld_to_tentative;
+  config.fusion_gate_recent_scans = options.fusion_gate_recent_scans;
+  config.seldom_seen_exempt_detections = options.seldom_seen_exempt_detections;
   RecentReadings recent_readings(options.correlation_window);
   const bool correlated_unknown = !known_map && options.association != MrclamAssociation::kKnown &&
                                   options.correlation_window > 0.0;
@@ -390,6 +396,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   // Barcode subject histogram per filter landmark, to score unknown association.
   std::map<LandmarkId, std::map<int, long>> subjects_of;
   std::vector<std::pair<LandmarkId, int>> assigned_readings;
+  std::vector<double> nis_right, nis_wrong;  // NIS of fused readings, by running label
 
   Eigen::Vector2d velocity = Eigen::Vector2d::Zero();
   std::optional<Eigen::Vector3d> pre_update_pose;
@@ -442,11 +449,38 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
           }
           if (tentative >= 0) ++subjects_of[tentative][unknown_subjects[k]];
           if (mapped >= 0) {
+            // Diagnostics: is the reading's barcode another mapped landmark's running
+            // label (a wrong pairing between mapped landmarks) or not mapped yet?
+            const auto label_of = [&](LandmarkId id) {
+              long best = -1;
+              int label = -1;
+              for (const auto& [subject, count] : subjects_of[id]) {
+                if (count > best) {
+                  best = count;
+                  label = subject;
+                }
+              }
+              return label;
+            };
+            const int subject = unknown_subjects[k];
+            if (label_of(mapped) == subject) {
+              nis_right.push_back(stats.fused_nis[k]);
+            } else {
+              nis_wrong.push_back(stats.fused_nis[k]);
+              bool mapped_elsewhere = false;
+              for (const auto& slot : slam.filter().landmarks()) {
+                if (slot.id != mapped && label_of(slot.id) == subject) mapped_elsewhere = true;
+              }
+              ++(mapped_elsewhere ? result.running_wrong_barcode_mapped : result.running_wrong_barcode_unmapped);
+            }
+          }
+          if (mapped >= 0) {
             ++subjects_of[mapped][unknown_subjects[k]];
             assigned_readings.emplace_back(mapped, unknown_subjects[k]);
           }
         }
         result.updates += stats.updated;
+        result.withheld_readings += stats.withheld;
         result.rejected += stats.rejected;
         result.initialized += stats.initialized;
         result.removed += stats.removed;
@@ -491,6 +525,13 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
       }
     }
   }
+  const auto median = [](std::vector<double>& v) {
+    if (v.empty()) return 0.0;
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  result.median_nis_running_right = median(nis_right);
+  result.median_nis_running_wrong = median(nis_wrong);
   for (const auto& [id, subject] : assigned_readings) {
     ++result.associated_readings;
     if (majority[id] != subject) ++result.wrong_associations;

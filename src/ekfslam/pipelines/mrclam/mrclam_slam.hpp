@@ -19,6 +19,7 @@
 
 #include <Eigen/Core>
 #include <functional>
+#include <limits>
 #include <map>
 #include <string>
 #include <vector>
@@ -67,6 +68,20 @@ struct MrclamSlamOptions {
   /// Readings beyond this bearing (rad) from the camera axis are dropped (the field of
   /// view's edge, where the range model is least certain). Infinite keeps them all.
   double max_abs_bearing = 1e9;
+  /// Unknown association: conservative fusion (RangeBearingSlamConfig::
+  /// ambiguity_likelihood_ratio): a pairing is fused only if no other candidate
+  /// landmark is at least 1/ratio as likely. 0 fuses every pairing.
+  double ambiguity_likelihood_ratio = 0.0;
+  /// Unknown association: readings beyond this range (m) do not found landmarks.
+  double max_initialization_range = std::numeric_limits<double>::infinity();
+  /// Unknown association: fusion gate (RangeBearingSlamConfig::fusion_gate_probability;
+  /// 1 = off) and whether the readings it holds back go to the tentative stage.
+  double fusion_gate_probability = 1.0;
+  bool withheld_to_tentative = true;
+  int fusion_gate_recent_scans = 0;
+  /// Unknown association: landmarks with this many detections are exempt from the
+  /// seldom-seen removal (0 = none).
+  int seldom_seen_exempt_detections = 0;
   /// The record keeps one pose per this many seconds (and one at every scan).
   double record_interval = 0.05;
   /// Called every ~5 % of the events with the fraction done (for progress output).
@@ -99,6 +114,17 @@ struct MrclamSlamResult {
   // barcode differs from that label. wrong_associations / associated_readings is the
   // wrong-association fraction.
   long associated_readings = 0;
+  /// Readings the association paired but the conservative fusion held back.
+  long withheld_readings = 0;
+  /// Diagnostics of the fused readings, labelled by the landmarks' *running* majority
+  /// barcode at the time of the reading: wrong ones whose barcode is another mapped
+  /// landmark's label (a wrong pairing between mapped landmarks) or no landmark's yet
+  /// (an unmapped neighbour's reading absorbed), and the median NIS (2 dof, the
+  /// association's one-reading noise) of the right and of the wrong ones.
+  long running_wrong_barcode_mapped = 0;
+  long running_wrong_barcode_unmapped = 0;
+  double median_nis_running_right = 0.0;
+  double median_nis_running_wrong = 0.0;
   long wrong_associations = 0;
   /// Landmarks in the final map whose label another landmark of the map already has.
   long duplicate_landmarks = 0;

@@ -241,6 +241,7 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
   ScanStatistics stats;
   const std::size_t n = readings.size();
   stats.assigned.assign(n, -1);
+  stats.fused_nis.assign(n, 0.0);
   stats.tentative_ids.assign(n, -1);
   const double gate = association::chi_square_gate(config_.gate_probability, 2);
 
@@ -345,6 +346,7 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
 
   // 3. Updates.
   std::unordered_map<LandmarkId, int> detected;
+  std::vector<char> to_tentative(n, 0);  // paired, outside the fusion gate
   if (config_.batch_update) {
     if (chosen.pairings > 0) {
       // The table's Jacobians point into the marginal: the same linearisation with
@@ -370,9 +372,63 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
       ++detected[stats.assigned[i]];
     }
   } else {
+    const bool conservative = config_.ambiguity_likelihood_ratio > 0.0;
+    const double fusion_gate =
+        config_.fusion_gate_probability < 1.0
+            ? association::chi_square_gate(config_.fusion_gate_probability, 2)
+            : std::numeric_limits<double>::infinity();
+    const double log_ratio = conservative ? std::log(config_.ambiguity_likelihood_ratio) : 0.0;
+    // Log-likelihood of reading i as landmark id at the current mean (default noise).
+    const auto log_likelihood = [&](std::size_t i, LandmarkId id) {
+      const LinearizedObservation obs = linearize(id, readings[i]);
+      const Eigen::MatrixXd S = filter_.innovation_covariance(obs);
+      const Eigen::LDLT<Eigen::MatrixXd> ldlt(S);
+      return -0.5 * obs.innovation.dot(ldlt.solve(obs.innovation)) -
+             0.5 * ldlt.vectorD().array().log().sum();
+    };
+    // The margin of a pairing in the table: its log-likelihood minus the best other's.
+    const auto table_margin = [&](std::size_t i) {
+      const auto& list = table.candidates[i];
+      const auto chosen_index = static_cast<std::size_t>(chosen.candidate_of_reading[i]);
+      const auto ll = [](const association::Candidate& c) {
+        return -0.5 * c.distance_squared -
+               0.5 * Eigen::LDLT<Eigen::MatrixXd>(c.S).vectorD().array().log().sum();
+      };
+      double best_other = -std::numeric_limits<double>::infinity();
+      for (std::size_t c = 0; c < list.size(); ++c) {
+        if (c != chosen_index) best_other = std::max(best_other, ll(list[c]));
+      }
+      return ll(list[chosen_index]) - best_other;
+    };
+    std::vector<std::size_t> order;
+    std::vector<double> margin(n, 0.0);
     for (std::size_t i = 0; i < n; ++i) {
+      if (chosen.landmark_of_reading[i] == association::kNoLandmark) continue;
+      order.push_back(i);
+      if (conservative) margin[i] = table_margin(i);
+    }
+    if (conservative) {
+      std::stable_sort(order.begin(), order.end(),
+                       [&](std::size_t a, std::size_t b) { return margin[a] > margin[b]; });
+    }
+    for (const std::size_t i : order) {
       const LandmarkId id = chosen.landmark_of_reading[i];
-      if (id == association::kNoLandmark) continue;
+      if (conservative && table.candidates[i].size() > 1) {
+        const double chosen_ll = log_likelihood(i, id);
+        bool ambiguous = false;
+        for (const association::Candidate& c : table.candidates[i]) {
+          if (c.landmark == id) continue;
+          if (log_likelihood(i, c.landmark) >= chosen_ll - log_ratio) {
+            ambiguous = true;
+            break;
+          }
+        }
+        if (ambiguous) {
+          ++stats.withheld;
+          ++detected[id];  // seen, most likely: keeps it out of the seldom-seen removal
+          continue;
+        }
+      }
       // Re-linearised at the mean the previous readings of the scan left.
       LinearizedObservation obs = linearize(id, readings[i]);
       if (config_.update_noise) obs.R = config_.update_noise(id, readings[i], obs.R);
@@ -381,9 +437,21 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
         ++stats.rejected;  // paired at the prior, incompatible after the scan's other readings
         continue;
       }
+      const auto last = last_fused_scan_.find(id);
+      const bool recent = config_.fusion_gate_recent_scans <= 0 ||
+                          (last != last_fused_scan_.end() &&
+                           scan_ - last->second <= config_.fusion_gate_recent_scans);
+      if (recent && prepared.mahalanobis_squared > fusion_gate) {
+        ++stats.withheld;
+        ++detected[id];
+        to_tentative[i] = config_.withheld_to_tentative ? 1 : 0;
+        continue;
+      }
       filter_.apply_update(prepared, config_.covariance_form);
       wrap_heading();
       stats.assigned[i] = id;
+      stats.fused_nis[i] = prepared.mahalanobis_squared;
+      last_fused_scan_[id] = scan_;
       stats.nis_sum += prepared.mahalanobis_squared;
       ++stats.updated;
       ++detected[id];
@@ -408,6 +476,10 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
       for (const LandmarkId id : expected) {
         const Visibility& v = visibility_[id];
         if (v.visible < config_.detection_min_visible) continue;
+        if (config_.seldom_seen_exempt_detections > 0 &&
+            v.detected >= config_.seldom_seen_exempt_detections) {
+          continue;
+        }
         if (static_cast<double>(v.detected) >= config_.min_detection_ratio * v.visible) continue;
         filter_.remove_landmark(id);
         visibility_.erase(id);
@@ -449,11 +521,16 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
   };
   std::vector<std::size_t> fresh;
   for (std::size_t i = 0; i < n; ++i) {
+    if (to_tentative[i]) {
+      if (readings[i].x() <= config_.max_initialization_range) fresh.push_back(i);
+      continue;
+    }
     if (chosen.candidate_of_reading[i] >= 0) continue;
     if (!usable[i]) {
       ++stats.rejected;
       continue;
     }
+    if (readings[i].x() > config_.max_initialization_range) continue;
     if (table.has_candidate(i) && !(config_.one_reading_per_landmark && all_candidates_taken(i))) {
       ++stats.ambiguous;
       ++stats.rejected;

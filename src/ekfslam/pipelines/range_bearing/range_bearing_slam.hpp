@@ -98,12 +98,44 @@ struct RangeBearingSlamConfig {
   /// stage, or a duplicate. 0 disables.
   int detection_min_visible = 10;
   double min_detection_ratio = 0.3;
+  /// A landmark with at least this many detections is kept by the seldom-seen test
+  /// (it is not clutter; a spell of missed readings is occlusion or a neighbour
+  /// taking its readings). 0 = no such exemption.
+  int seldom_seen_exempt_detections = 0;
   /// Probation: a landmark that got fewer than `probation_min_detections` associated
   /// readings in its first `probation_scans` scans in the map is removed, whether or
   /// not it was predicted visible (clutter placed where the footprint test never
   /// looks again, e.g. at the edge of the field of view). 0 disables.
   int probation_scans = 30;
   int probation_min_detections = 2;
+  /// Conservative fusion (sequential updates): a paired reading is fused only if its
+  /// pairing is unambiguous, i.e. no other candidate landmark of the reading has a
+  /// likelihood (Gaussian density of the innovation, one reading's default noise) of
+  /// at least 1 / `ambiguity_likelihood_ratio` of the chosen one's. The scan's readings
+  /// go most distinct first and each is re-tested after the earlier ones' updates
+  /// (they share the pose error, so one fused cluster member often resolves the next).
+  /// A withheld reading still counts as a detection of the chosen landmark for the
+  /// seldom-seen and probation tests, so close neighbours are not starved out of the
+  /// map. 0 = off (fuse every pairing the association chose).
+  double ambiguity_likelihood_ratio = 0.0;
+  /// Fusion gate (sequential updates): a paired reading whose squared Mahalanobis
+  /// distance (at the mean the scan's earlier updates left) exceeds the chi-square
+  /// quantile of this probability is not fused; it counts as a detection of its
+  /// landmark and goes to the tentative stage instead, where readings of an unmapped
+  /// close neighbour (which pass the association gate of the mapped landmark, offset
+  /// by the neighbour spacing) can agree and found their own landmark. 1 = off.
+  double fusion_gate_probability = 1.0;
+  /// Whether readings held back by the fusion gate go to the tentative stage.
+  bool withheld_to_tentative = true;
+  /// The fusion gate applies only to a landmark fused within this many scans (its
+  /// errors are then correlated with the reading's, so a true reading lies much closer
+  /// than the one-reading test says); after a longer gap (drift, a loop closure) the
+  /// reading is fused within the association gate. 0 = the fusion gate always applies.
+  int fusion_gate_recent_scans = 0;
+  /// Readings farther than this (m) neither start nor confirm a tentative landmark:
+  /// a landmark placed from a long-range reading (range sigma above half the spacing
+  /// of close landmarks) can sit between two of them and absorb both. Infinite = off.
+  double max_initialization_range = std::numeric_limits<double>::infinity();
 };
 
 using association::AssociationMethod;
@@ -120,6 +152,8 @@ struct ScanStatistics {
   // Filled by observe_unknown only; the vectors have one entry per reading.
   /// The mapped landmark the reading updated; -1 if none (new, tentative or rejected).
   std::vector<LandmarkId> assigned;
+  /// Squared Mahalanobis distance of each fused reading (0 if not fused).
+  std::vector<double> fused_nis;
   /// The tentative landmark the reading started or agreed with, which keeps its id
   /// once it enters the map (also set for the reading that makes it enter); -1 if none.
   std::vector<LandmarkId> tentative_ids;
@@ -129,6 +163,9 @@ struct ScanStatistics {
   /// association (counted in `rejected` too): kept out of the new-landmark stage so
   /// they cannot duplicate a mapped landmark.
   int ambiguous = 0;
+  /// Readings paired by the association but not fused because the pairing was
+  /// ambiguous (ambiguity_likelihood_ratio); not counted in `rejected`.
+  int withheld = 0;
   std::size_t pairs_tested = 0;       ///< (reading, landmark) pairs scored
   std::size_t association_nodes = 0;  ///< JCBB nodes visited
   bool association_complete = true;   ///< false if JCBB hit its node cap
@@ -239,6 +276,7 @@ class BasicRangeBearingSlam {
     int detections;
   };
   std::vector<Probation> probation_;
+  std::unordered_map<LandmarkId, long> last_fused_scan_;
   LandmarkId next_id_ = 0;
   long scan_ = 0;
 

@@ -298,7 +298,50 @@ TEST(MrclamSlam, UnknownAssociationOnRobot5) {
     // Most barcodes have a landmark (15 in the survey), few two.
     EXPECT_GE(static_cast<long>(result.landmarks.size()) - result.duplicate_landmarks, 12);
     EXPECT_LE(result.duplicate_landmarks, 5);
+    // Where the wrong pairings come from (labels as they stood at the reading; measured
+    // nn 536 / 423, jcbb 242 / 283): both kinds are common, i.e. about half are pairings
+    // between two mapped landmarks and half are an unmapped neighbour's readings
+    // absorbed by a mapped landmark.
+    const double between_mapped =
+        static_cast<double>(result.running_wrong_barcode_mapped) /
+        static_cast<double>(result.running_wrong_barcode_mapped + result.running_wrong_barcode_unmapped);
+    EXPECT_GT(between_mapped, 0.3);
+    EXPECT_LT(between_mapped, 0.7);
+    // The one-reading test overstates the spread of a right pairing's innovation (camera
+    // errors correlated with the landmark's recent readings): median NIS 0.10 for both
+    // methods against chi-square(2)'s 1.39; the wrong pairings' median is 0.23 (nn) and
+    // 0.35 (jcbb), larger but well inside any gate.
+    EXPECT_LT(result.median_nis_running_right, 0.3);
+    EXPECT_GT(result.median_nis_running_wrong, 2.0 * result.median_nis_running_right);
+    EXPECT_LT(result.median_nis_running_wrong, 1.0);
   }
+}
+
+// A tight fusion gate (chi-square 0.4, NIS 1.02) keeps most wrong pairings out
+// (robot 5 jcbb: 8.2 % wrong instead of 12.2 %, 83 % of the readings fused) but the
+// truncated innovations let the pose drift and readings of a drifted landmark found
+// duplicates (27 landmarks, 13 duplicates; aligned ATE ratio 1.92). The trade-off holds
+// on all five robots (docs/mrclam_slam.md), so the gate is off by default.
+TEST(MrclamSlam, TightFusionGateTradesWrongPairingsForDrift) {
+  constexpr int kRobot = 5;
+  const RobotFigures& known = shipped()[kRobot - 1];
+  MrclamSlamOptions options;
+  options.noise = known.model;
+  options.association = MrclamAssociation::kJcbb;
+  options.fusion_gate_probability = 0.4;
+  const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
+  const MrclamRunMetrics metrics = mrclam_metrics(result);
+  const double wrong = static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings);
+  const double fused = static_cast<double>(result.associated_readings) / static_cast<double>(result.readings);
+  const double ratio = metrics.ate_aligned_rmse / known.slam.ate_aligned_rmse;
+  std::printf("robot %d jcbb, fusion gate 0.4: %.2f %% wrong, %.0f %% fused, aligned ATE ratio %.2f, %zu landmarks "
+              "(%ld duplicates)\n",
+              kRobot, 100.0 * wrong, 100.0 * fused, ratio, result.landmarks.size(), result.duplicate_landmarks);
+  EXPECT_LT(wrong, 0.10);
+  EXPECT_GT(fused, 0.75);
+  EXPECT_GT(result.withheld_readings, 300);
+  EXPECT_GT(ratio, 1.4);
+  EXPECT_GE(result.duplicate_landmarks, 6);
 }
 
 TEST(MrclamSlam, LocalisationKeepsNoMap) {

@@ -130,6 +130,71 @@ TEST(ObserveUnknown, LoneClutterExpiresAndRepeatedClutterIsRemovedAfterEnteringT
   EXPECT_TRUE(slam.filter().has_landmark(0));  // the real one, seen every scan, stays
 }
 
+// Conservative fusion: two landmarks 0.4 m apart at 5 m (4.6 bearing sigmas). A
+// reading of one of them is fused; a reading half-way, equally likely for both, is
+// withheld (not fused, not a new landmark) when ambiguity_likelihood_ratio is set.
+TEST(ObserveUnknown, AmbiguousReadingBetweenTwoLandmarksIsWithheld) {
+  for (const double ratio : {0.0, 10.0}) {
+    SCOPED_TRACE("ratio " + std::to_string(ratio));
+    StillRobot scene;
+    scene.config.ambiguity_likelihood_ratio = ratio;
+    RangeBearingSlam slam(scene.config, scene.pose, Eigen::Matrix3d::Identity() * 1e-6);
+    const Vector2d a(5, 0), b(5, 0.4);
+    const std::vector<Vector2d> both{scene.reading(a), scene.reading(b)};
+    slam.observe_unknown(both);
+    slam.observe_unknown(both);
+    ASSERT_EQ(slam.filter().landmark_count(), 2u);
+
+    const ScanStatistics on_a = slam.observe_unknown({scene.reading(a)}, AssociationMethod::kJcbb);
+    EXPECT_EQ(on_a.updated, 1);
+    EXPECT_EQ(on_a.withheld, 0);
+    EXPECT_EQ(on_a.assigned, (std::vector<LandmarkId>{0}));
+
+    const Vector2d mean_a = slam.filter().landmark_mean(0), mean_b = slam.filter().landmark_mean(1);
+    const ScanStatistics between =
+        slam.observe_unknown({scene.reading(0.5 * (a + b))}, AssociationMethod::kJcbb);
+    EXPECT_EQ(between.tentative, 0);
+    if (ratio > 0.0) {
+      EXPECT_EQ(between.withheld, 1);
+      EXPECT_EQ(between.updated, 0);
+      EXPECT_EQ(between.assigned, (std::vector<LandmarkId>{-1}));
+      EXPECT_TRUE(slam.filter().landmark_mean(0).isApprox(mean_a, 1e-12));
+      EXPECT_TRUE(slam.filter().landmark_mean(1).isApprox(mean_b, 1e-12));
+    } else {
+      EXPECT_EQ(between.withheld, 0);
+      EXPECT_EQ(between.updated, 1);
+    }
+  }
+}
+
+// Fusion gate: a reading 0.25 m beside the only mapped landmark (about 2 sigmas, inside
+// the association gate) is held back and starts a tentative landmark instead of
+// pulling the mapped one, unless the fusion gate is off.
+TEST(ObserveUnknown, FusionGateSendsAnOffsetReadingToTheTentativeStage) {
+  for (const double fusion : {1.0, 0.5}) {
+    SCOPED_TRACE("fusion gate " + std::to_string(fusion));
+    StillRobot scene;
+    scene.config.fusion_gate_probability = fusion;
+    RangeBearingSlam slam(scene.config, scene.pose, Eigen::Matrix3d::Identity() * 1e-6);
+    const Vector2d a(5, 0);
+    slam.observe_unknown({scene.reading(a)});
+    slam.observe_unknown({scene.reading(a)});
+    ASSERT_EQ(slam.filter().landmark_count(), 1u);
+    const ScanStatistics offset = slam.observe_unknown({scene.reading(Vector2d(5, 0.25))});
+    if (fusion < 1.0) {
+      EXPECT_EQ(offset.withheld, 1);
+      EXPECT_EQ(offset.updated, 0);
+      EXPECT_EQ(offset.tentative, 1);
+      EXPECT_GE(offset.tentative_ids[0], 1);
+      EXPECT_TRUE(slam.filter().landmark_mean(0).isApprox(a, 1e-9));
+    } else {
+      EXPECT_EQ(offset.withheld, 0);
+      EXPECT_EQ(offset.updated, 1);
+      EXPECT_EQ(offset.tentative, 0);
+    }
+  }
+}
+
 TEST(ObserveUnknown, ProbationRemovesALandmarkNeverSeenAgainEvenOutOfView) {
   StillRobot scene;
   scene.config.detection_min_visible = 0;  // only probation
