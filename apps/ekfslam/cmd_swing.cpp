@@ -156,6 +156,9 @@ void register_swing_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("!--unweighted-calibration", s.weight_calibration_poses,
                 "Axis fit: every calibration pose with equal weight (default: by its variance)");
+  cmd->add_option("--structure-refinement", s.structure_refinement_deg,
+                  "Fuse cluster views this far apart into the cluster's points [deg] (0: off)")
+      ->capture_default_str();
   cmd->add_option("--outlier-factor", s.pose.outlier_factor,
                   "Geometric verification: discard residuals above this times the mean")
       ->capture_default_str();

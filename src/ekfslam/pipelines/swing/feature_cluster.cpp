@@ -1,8 +1,11 @@
 #include "ekfslam/pipelines/swing/feature_cluster.hpp"
 
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 
+#include "ekfslam/core/so3.hpp"
 #include "ekfslam/vision/stereo_matching.hpp"
 
 namespace ekfslam::pipelines::swing {
@@ -142,6 +145,47 @@ int manage_cluster_features(FeatureCluster& cluster, const ClusterMatches& match
   kept.features_dropped += dropped;
   cluster = std::move(kept);
   return dropped;
+}
+
+int refine_cluster_structure(FeatureCluster& cluster, const ClusterMatches& matches,
+                             const ClusterPose& pose, const FrameFeatures& features,
+                             double min_view_change_rad) {
+  if (!pose.valid || pose.inlier.size() != matches.cluster_index.size()) return 0;
+  const Eigen::Matrix3d R = so3::exp(pose.rotation);
+  const Eigen::Matrix3d last = so3::exp(cluster.last_refined_rotation);
+  if (so3::log(R * last.transpose()).norm() < min_view_change_rad) return 0;
+  cluster.last_refined_rotation = pose.rotation;
+  ++cluster.refinements;
+  const Eigen::Matrix3d translation_covariance = pose.covariance.topLeftCorner<3, 3>();
+  const Eigen::Matrix3d rotation_covariance = pose.covariance.bottomRightCorner<3, 3>();
+  int updated = 0;
+  for (std::size_t m = 0; m < matches.cluster_index.size(); ++m) {
+    if (!pose.inlier[m]) continue;
+    const auto k = static_cast<std::size_t>(matches.cluster_index[m]);
+    const auto t = static_cast<std::size_t>(matches.frame_index[m]);
+    const Eigen::Vector3d camera_point = features.points[t].position;
+    const Eigen::Vector3d observed = R.transpose() * (camera_point - pose.translation);
+    const Eigen::Matrix3d lever = so3::hat(R * cluster.points[k]);
+    const Eigen::Matrix3d observed_covariance =
+        R.transpose() *
+        (features.points[t].covariance + translation_covariance +
+         lever * rotation_covariance * lever.transpose()) *
+        R;
+    const Eigen::LLT<Eigen::Matrix3d> stored_llt(cluster.covariances[k]);
+    const Eigen::LLT<Eigen::Matrix3d> observed_llt(observed_covariance);
+    if (stored_llt.info() != Eigen::Success || observed_llt.info() != Eigen::Success) continue;
+    const Eigen::Matrix3d stored_information = stored_llt.solve(Eigen::Matrix3d::Identity());
+    const Eigen::Matrix3d observed_information = observed_llt.solve(Eigen::Matrix3d::Identity());
+    const Eigen::Matrix3d fused_covariance =
+        (stored_information + observed_information).inverse();
+    const Eigen::Vector3d fused = fused_covariance * (stored_information * cluster.points[k] +
+                                                      observed_information * observed);
+    if (!fused.allFinite() || !fused_covariance.allFinite()) continue;
+    cluster.points[k] = fused;
+    cluster.covariances[k] = 0.5 * (fused_covariance + fused_covariance.transpose());
+    ++updated;
+  }
+  return updated;
 }
 
 }  // namespace ekfslam::pipelines::swing

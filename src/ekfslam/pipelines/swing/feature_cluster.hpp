@@ -50,6 +50,10 @@ struct FeatureCluster {
   std::vector<int> attempts, failures;
   int features_at_creation = 0;
   int features_dropped = 0;
+  /// Relative rotation (cluster to camera, rotation vector) of the last view fused into
+  /// the points by refine_cluster_structure; the keyframe's is zero.
+  Eigen::Vector3d last_refined_rotation = Eigen::Vector3d::Zero();
+  int refinements = 0;
   std::size_t size() const { return points.size(); }
 };
 
@@ -79,5 +83,17 @@ ClusterMatches match_feature_cluster(const FeatureCluster& cluster, const FrameF
 /// that fail too often. Returns how many were dropped.
 int manage_cluster_features(FeatureCluster& cluster, const ClusterMatches& matches,
                             const ClusterPose& pose, const FeatureClusterOptions& options);
+
+/// Structure refinement (beyond the paper, which keeps the keyframe's stereo points): the
+/// inliers of a valid pose, mapped into the cluster frame, ^lP_obs = R^T (^cP - z) with
+/// covariance R^T (Sigma_c + Sigma_z + [R ^lP]x Sigma_r [R ^lP]x^T) R, are fused into the
+/// stored points by their information. One keyframe's stereo depth is poor (4-8 cm at 4 m
+/// against ~2 mm across the ray); views from directions min_view_change_rad or more apart
+/// (from the last fused view) triangulate it away, and a cluster pose from the refined points
+/// is correspondingly better. Views closer than that repeat the same stereo errors (the same
+/// image at rest) and are not fused. Returns the number of points updated.
+int refine_cluster_structure(FeatureCluster& cluster, const ClusterMatches& matches,
+                             const ClusterPose& pose, const FrameFeatures& features,
+                             double min_view_change_rad);
 
 }  // namespace ekfslam::pipelines::swing

@@ -210,6 +210,10 @@ std::vector<ClusterMeasurement> SwingSlamRunner::measure(const FrameFeatures& fe
                  cluster.size(), m.matches.predicted_in_image, m.matches.matches.size(),
                  m.pose.inlier_count, m.pose.mean_residual, m.pose.iterations);
     }
+    if (options_.structure_refinement_deg > 0.0) {
+      refine_cluster_structure(cluster, m.matches, m.pose, features,
+                               options_.structure_refinement_deg * kDeg);
+    }
     result_.features_dropped +=
         manage_cluster_features(cluster, m.matches, m.pose, options_.clusters);
     measurements.push_back(std::move(m));

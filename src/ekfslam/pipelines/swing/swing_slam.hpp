@@ -98,6 +98,10 @@ struct SwingSlamOptions {
   /// fit of all matches (no residual test, no variance-factor test).
   bool geometric_verification = true;
   SwingAxisFitOptions axis_fit;
+  /// Fuse the inliers of every valid cluster pose into the cluster's points when the view
+  /// differs by at least this from the last fused one (deg; 0: keep the keyframe's points,
+  /// as the paper). See refine_cluster_structure.
+  double structure_refinement_deg = 2.0;
   /// Weight the calibration poses in the axis fit by their rotation variance (the cluster
   /// fit's, plus the chained cluster's orientation variance).
   bool weight_calibration_poses = true;
