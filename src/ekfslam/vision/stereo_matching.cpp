@@ -11,6 +11,13 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+// An AVX2 cross-term loop, chosen at run time (the build stays portable).
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define EKFSLAM_STEREO_AVX2 1
+#else
+#define EKFSLAM_STEREO_AVX2 0
+#endif
 
 namespace ekfslam::vision {
 namespace {
@@ -51,14 +58,53 @@ ReferencePatch make_patch(const cv::Mat& image, int u, int v, int half) {
   return patch;
 }
 
+#if EKFSLAM_STEREO_AVX2
+// score_row's cross terms of candidates [0, count - count % 8) (the SSE2 loop's
+// arithmetic, 16 or 8 candidates per block: the same sums, no FMA). Returns the
+// number done.
+__attribute__((target("avx2"))) std::size_t cross_terms_avx2(const float* const* pixel_row,
+                                                             const float* weights, int n,
+                                                             std::size_t candidates, float* cross) {
+  std::size_t k = 0;
+  for (; k + 16 <= candidates; k += 16) {
+    __m256 low = _mm256_setzero_ps();
+    __m256 high = _mm256_setzero_ps();
+    for (int i = 0; i < n; ++i) {
+      const __m256 weight = _mm256_set1_ps(weights[i]);
+      const float* shifted = pixel_row[i] + k;
+      low = _mm256_add_ps(low, _mm256_mul_ps(weight, _mm256_loadu_ps(shifted)));
+      high = _mm256_add_ps(high, _mm256_mul_ps(weight, _mm256_loadu_ps(shifted + 8)));
+    }
+    _mm256_storeu_ps(cross + k, low);
+    _mm256_storeu_ps(cross + k + 8, high);
+  }
+  for (; k + 8 <= candidates; k += 8) {
+    __m256 sum = _mm256_setzero_ps();
+    for (int i = 0; i < n; ++i) {
+      sum = _mm256_add_ps(
+          sum, _mm256_mul_ps(_mm256_set1_ps(weights[i]), _mm256_loadu_ps(pixel_row[i] + k)));
+    }
+    _mm256_storeu_ps(cross + k, sum);
+  }
+  return k;
+}
+
+const bool kHasAvx2 = __builtin_cpu_supports("avx2");
+#endif
+
 // NCC of `patch` against every patch centred on row v of `image` at columns
 // [first_column, last_column]: the band of 2·half+1 rows converted to float once,
 // column sums over it, then sliding sums for the candidate's mean and variance. The
 // cross term runs with the candidate innermost (one multiply-add per patch pixel over
 // a contiguous run of candidates, which the compiler vectorises); each candidate still
 // sums its n products in patch order, so the scores are those of the plain loop.
-void score_row(const cv::Mat& image, int v, int first_column, int last_column, int half,
-               const ReferencePatch& patch, std::vector<float>& scores) {
+//
+// Compiled twice (score_row_default, score_row_avx2 below): the AVX2 copy is the same
+// code vectorised 8 wide, with the same exact integer sums and IEEE operations.
+inline __attribute__((always_inline)) void score_row_body(const cv::Mat& image, int v,
+                                                          int first_column, int last_column,
+                                                          int half, const ReferencePatch& patch,
+                                                          std::vector<float>& scores, bool avx2) {
   const int side = 2 * half + 1;
   const int n = side * side;
   const int band_first = first_column - half;
@@ -93,6 +139,11 @@ void score_row(const cv::Mat& image, int v, int first_column, int last_column, i
   }
   const float* weights = patch.centred.data();
   std::size_t k = 0;
+#if EKFSLAM_STEREO_AVX2
+  if (avx2) k = cross_terms_avx2(pixel_row.data(), weights, n, candidates, cross);
+#else
+  (void)avx2;
+#endif
 #if defined(__SSE2__)
   for (; k + 8 <= candidates; k += 8) {
     __m128 low = _mm_setzero_ps();
@@ -112,25 +163,26 @@ void score_row(const cv::Mat& image, int v, int first_column, int last_column, i
     for (int i = 0; i < n; ++i) sum += weights[i] * pixel_row[static_cast<std::size_t>(i)][k];
     cross[k] = sum;
   }
-  // Sliding sums (a serial recurrence, cheap), then the normalisation, whose square
-  // root and division per candidate vectorise once they are a separate loop.
-  thread_local std::vector<float> variance_n;
-  variance_n.resize(candidates);
-  float window_sum = 0.0F;
-  float window_sum_sq = 0.0F;
-  for (int c = 0; c < side; ++c) {
-    window_sum += column_sum[static_cast<std::size_t>(c)];
-    window_sum_sq += column_sum_sq[static_cast<std::size_t>(c)];
+  // Window sums of the column sums, then the normalisation, whose square root and
+  // division per candidate vectorise once they are a separate loop. The sums are of
+  // 8-bit values and their squares over at most 15 x 15 pixels (< 2^24): exact in
+  // float in any order, so they need no serial sliding recurrence.
+  thread_local std::vector<float> variance_n, window_sum_of;
+  variance_n.assign(candidates, 0.0F);
+  window_sum_of.assign(candidates, 0.0F);
+  float* const window_sum = window_sum_of.data();
+  float* const window_sum_sq = variance_n.data();
+  for (int t = 0; t < side; ++t) {
+    const float* sums = column_sum.data() + t;
+    const float* sums_sq = column_sum_sq.data() + t;
+    for (std::size_t c = 0; c < candidates; ++c) {
+      window_sum[c] += sums[c];
+      window_sum_sq[c] += sums_sq[c];
+    }
   }
   const float inv_n = 1.0F / static_cast<float>(n);
-  for (int c = 0; c < count; ++c) {
-    if (c > 0) {
-      window_sum += column_sum[static_cast<std::size_t>(c + side - 1)] -
-                    column_sum[static_cast<std::size_t>(c - 1)];
-      window_sum_sq += column_sum_sq[static_cast<std::size_t>(c + side - 1)] -
-                       column_sum_sq[static_cast<std::size_t>(c - 1)];
-    }
-    variance_n[static_cast<std::size_t>(c)] = window_sum_sq - window_sum * window_sum * inv_n;
+  for (std::size_t c = 0; c < candidates; ++c) {
+    window_sum_sq[c] = window_sum_sq[c] - window_sum[c] * window_sum[c] * inv_n;
   }
   float* const variance = variance_n.data();
   const float norm = patch.norm;
@@ -154,6 +206,31 @@ void score_row(const cv::Mat& image, int v, int first_column, int last_column, i
     const float quotient = cross[k] / (defined ? denominator : 1.0F);
     cross[k] = defined ? quotient : 0.0F;
   }
+}
+
+void score_row_default(const cv::Mat& image, int v, int first_column, int last_column, int half,
+                       const ReferencePatch& patch, std::vector<float>& scores) {
+  score_row_body(image, v, first_column, last_column, half, patch, scores, false);
+}
+
+#if EKFSLAM_STEREO_AVX2
+__attribute__((target("avx2"))) void score_row_avx2(const cv::Mat& image, int v, int first_column,
+                                                    int last_column, int half,
+                                                    const ReferencePatch& patch,
+                                                    std::vector<float>& scores) {
+  score_row_body(image, v, first_column, last_column, half, patch, scores, true);
+}
+#endif
+
+void score_row(const cv::Mat& image, int v, int first_column, int last_column, int half,
+               const ReferencePatch& patch, std::vector<float>& scores) {
+#if EKFSLAM_STEREO_AVX2
+  if (kHasAvx2) {
+    score_row_avx2(image, v, first_column, last_column, half, patch, scores);
+    return;
+  }
+#endif
+  score_row_default(image, v, first_column, last_column, half, patch, scores);
 }
 
 // Best disparity of the patch at (u, v) of `from` searched in `to`, whose matching
