@@ -176,8 +176,7 @@ int refine_cluster_structure(FeatureCluster& cluster, const ClusterMatches& matc
     if (stored_llt.info() != Eigen::Success || observed_llt.info() != Eigen::Success) continue;
     const Eigen::Matrix3d stored_information = stored_llt.solve(Eigen::Matrix3d::Identity());
     const Eigen::Matrix3d observed_information = observed_llt.solve(Eigen::Matrix3d::Identity());
-    const Eigen::Matrix3d fused_covariance =
-        (stored_information + observed_information).inverse();
+    const Eigen::Matrix3d fused_covariance = (stored_information + observed_information).inverse();
     const Eigen::Vector3d fused = fused_covariance * (stored_information * cluster.points[k] +
                                                       observed_information * observed);
     if (!fused.allFinite() || !fused_covariance.allFinite()) continue;

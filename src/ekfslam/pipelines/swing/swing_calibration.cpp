@@ -62,8 +62,7 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   }
   if (!rotation_variances.empty() && rotation_variances.size() != n) {
     throw std::invalid_argument("fit_swing_axis: " + std::to_string(n) + " poses but " +
-                                std::to_string(rotation_variances.size()) +
-                                " rotation variances");
+                                std::to_string(rotation_variances.size()) + " rotation variances");
   }
   // Relative weights 1 / variance, normalised to mean 1 (pose 0, the reference, has
   // variance 0 and a zero rotation vector: it gets the mean weight).
@@ -155,8 +154,7 @@ SwingAxisFit fit_swing_axis(const std::vector<Eigen::Matrix3d>& camera_rotations
   for (std::size_t i = 0; i < n; ++i) normal_residuals[i] = relative[i] - alpha[i] * axis;
   const double axis_inflation =
       options.correlated_errors ? correlation_inflation(normal_residuals) : 1.0;
-  const Eigen::Matrix3d axis_covariance =
-      axis_inflation * sigma_q2 / sum_alpha2 * normal_projector;
+  const Eigen::Matrix3d axis_covariance = axis_inflation * sigma_q2 / sum_alpha2 * normal_projector;
 
   // Centre: o_r = o_0 + B u in the plane through o_0 normal to the axis (the component
   // along the axis is unobservable). o_i - o_r = R_i (o_0 - o_r) gives
