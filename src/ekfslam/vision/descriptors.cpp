@@ -627,14 +627,23 @@ void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out
     }
   }
   // Unit length, clip large entries (illumination saturation), unit length again.
-  float norm2 = 0.0f;
-  for (int k = 0; k < kDescriptorLength; ++k) norm2 += out[k] * out[k];
-  const float threshold = std::sqrt(norm2) * kMagnitudeClip;
-  norm2 = 0.0f;
-  for (int k = 0; k < kDescriptorLength; ++k) {
-    out[k] = std::min(out[k], threshold);
-    norm2 += out[k] * out[k];
-  }
+  // Squared norms in eight interleaved partial sums: one serial chain of 128 adds
+  // costs more than the rest of this tail.
+  const auto squared_norm = [](const float* v) {
+    std::array<float, 8> partial{};
+    for (int k = 0; k < kDescriptorLength; k += 8) {
+      for (std::size_t lane = 0; lane < 8; ++lane) {
+        partial[lane] +=
+            v[static_cast<std::size_t>(k) + lane] * v[static_cast<std::size_t>(k) + lane];
+      }
+    }
+    return ((partial[0] + partial[4]) + (partial[1] + partial[5])) +
+           ((partial[2] + partial[6]) + (partial[3] + partial[7]));
+  };
+  static_assert(kDescriptorLength % 8 == 0);
+  const float threshold = std::sqrt(squared_norm(out)) * kMagnitudeClip;
+  for (int k = 0; k < kDescriptorLength; ++k) out[k] = std::min(out[k], threshold);
+  const float norm2 = squared_norm(out);
   const float scale = 1.0f / std::max(std::sqrt(norm2), std::numeric_limits<float>::epsilon());
   for (int k = 0; k < kDescriptorLength; ++k) out[k] *= scale;
 }
