@@ -570,8 +570,9 @@ void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out
     int first = j_begin;
     int last = j_end;
     // A superset of the columns inside is enough, as the sample loop gives the others
-    // weight 0: truncation toward zero with one column of margin instead of ceil and
-    // floor (calls without SSE4.1).
+    // weight 0: the interval is widened by 1e-4 column against the rounding of the
+    // reciprocal slope, and ceil and floor are done by truncation (std::ceil and
+    // std::floor are calls without SSE4.1).
     const auto clip = [&](float start, float slope, float inverse_slope) {
       if (std::abs(slope) < 1e-12f) {
         if (!(start > -1.0f && start < d)) last = first - 1;
@@ -582,8 +583,12 @@ void SiftDescriptorExtractor::describe(int x, int y, float angle_deg, float* out
       if (low > high) std::swap(low, high);
       // Clamp before converting: a shallow slope puts the ends far outside int.
       const auto bound = static_cast<float>(radius + 1);
-      first = std::max(first, static_cast<int>(std::clamp(low, -bound, bound)) - 1);
-      last = std::min(last, static_cast<int>(std::clamp(high, -bound, bound)) + 1);
+      low = std::clamp(low - 1e-4f, -bound, bound);
+      high = std::clamp(high + 1e-4f, -bound, bound);
+      const int low_truncated = static_cast<int>(low);
+      const int high_truncated = static_cast<int>(high);
+      first = std::max(first, low_truncated + (static_cast<float>(low_truncated) < low ? 1 : 0));
+      last = std::min(last, high_truncated - (static_cast<float>(high_truncated) > high ? 1 : 0));
     };
     clip(rbin_0, sin_t, inverse_sin);
     clip(cbin_0, cos_t, inverse_cos);
