@@ -196,6 +196,7 @@ void add_samples_sse2(const SampleRow& row) {
     for (std::size_t q = 0; q < 4; ++q) {
       add_pairs_sse2(bins_0 + kCellOffset[q], bins_1 + kCellOffset[q], pairs_01[q]);
     }
+    if (j + 2 > row.last) break;  // lanes 2 and 3 past `last` would only add zeros
     float* const bins_2 = row.histogram_of_first + index[2];
     float* const bins_3 = row.histogram_of_second + index[3];
     for (std::size_t q = 0; q < 4; ++q) {
@@ -290,7 +291,9 @@ __attribute__((target("avx2"))) void add_samples_avx2(const SampleRow& row) {
       pairs[2][q] = _mm256_extractf128_ps(low, 1);
       pairs[3][q] = _mm256_extractf128_ps(high, 1);
     }
-    for (std::size_t p = 0; p < 4; ++p) {
+    // Pairs of lanes wholly past `last` would only add zeros.
+    const auto pairs_used = static_cast<std::size_t>(std::min(4, (row.last - j) / 2 + 1));
+    for (std::size_t p = 0; p < pairs_used; ++p) {
       float* const bins_a = row.histogram_of_first + index[2 * p];
       float* const bins_b = row.histogram_of_second + index[2 * p + 1];
       for (std::size_t q = 0; q < 4; ++q) {
