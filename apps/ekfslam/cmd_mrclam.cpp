@@ -29,6 +29,10 @@ struct MrclamOptions {
   bool withheld_not_tentative = false;
   int seldom_seen_exempt = 0;
   int fusion_gate_recent = 0;
+  double delayed_init_heading_sigma = 0.0;
+  double delayed_init_max_seconds = 30.0;
+  bool replace_provisional = false;
+  double replacement_correction = 0.2;
 };
 
 double fused_share(const pipelines::MrclamSlamResult& result) {
@@ -44,6 +48,10 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.withheld_to_tentative = !options.withheld_not_tentative;
   slam.seldom_seen_exempt_detections = options.seldom_seen_exempt;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
+  slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
+  slam.delayed_initialization_max_seconds = options.delayed_init_max_seconds;
+  slam.replace_provisional_landmarks = options.replace_provisional;
+  slam.provisional_replacement_correction = options.replacement_correction;
 }
 
 void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& entry) {
@@ -78,6 +86,7 @@ void run_association_table(const MrclamOptions& options) {
              "wrong", "fused", "lm (dup)");
   std::array<double, 3> mean_aligned{}, mean_ratio{};
   std::array<double, 3> max_wrong{}, max_ratio{};
+  std::vector<std::string> known_lines;
   const std::array<pipelines::MrclamAssociation, 3> methods = {
       pipelines::MrclamAssociation::kKnown, pipelines::MrclamAssociation::kNearestNeighbour,
       pipelines::MrclamAssociation::kJcbb};
@@ -106,6 +115,11 @@ void run_association_table(const MrclamOptions& options) {
       mean_aligned[m] += f.ate_aligned_rmse / kMrclamRobotCount;
       if (m == 0) {
         line += fmt::format(" {:>6.3f} / {:>5.3f} |", f.ate_aligned_rmse, f.ate_rmse);
+        known_lines.push_back(fmt::format("{:>5} | ATE aligned / raw {:.3f} / {:.3f} m, landmarks aligned / raw "
+                                          "{:.3f} / {:.3f} m, NEES in band {:.2f}, delayed {}",
+                                          robot, f.ate_aligned_rmse, f.ate_rmse, f.landmark_aligned_rmse,
+                                          f.landmark_rmse, f.nees_fraction_in_band,
+                                          result.delayed_initializations));
       } else {
         const double ratio = f.ate_aligned_rmse / metrics[0].ate_aligned_rmse;
         const double raw_ratio = f.ate_rmse / metrics[0].ate_rmse;
@@ -135,6 +149,8 @@ void run_association_table(const MrclamOptions& options) {
              "mean ratio {:.2f}, max ratio {:.2f}, max wrong {:.2f} %\n",
              "mean", mean_aligned[0], mean_aligned[1], mean_ratio[1], max_ratio[1], 100.0 * max_wrong[1],
              mean_aligned[2], mean_ratio[2], max_ratio[2], 100.0 * max_wrong[2]);
+  fmt::print("\nknown association:\n");
+  for (const auto& known_line : known_lines) fmt::print("{}\n", known_line);
   const std::filesystem::path out(options.out);
   std::filesystem::create_directories(out);
   nlohmann::json summary = {{"command", "mrclam --table"},
@@ -321,6 +337,20 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_option("--seldom-seen-exempt", options->seldom_seen_exempt,
                   "Unknown association: landmarks with this many detections are never removed as seldom "
                   "seen (0 = none)")
+      ->capture_default_str();
+  cmd->add_option("--delayed-init-heading-sigma", options->delayed_init_heading_sigma,
+                  "Known association: landmarks first seen while the heading std exceeds this (rad) are "
+                  "held and placed once the heading is known again (0 = off)")
+      ->capture_default_str();
+  cmd->add_option("--delayed-init-max-seconds", options->delayed_init_max_seconds,
+                  "Known association: longest hold of a delayed landmark (s)")
+      ->capture_default_str();
+  cmd->add_flag("--replace-provisional", options->replace_provisional,
+                "Known association, with --delayed-init-heading-sigma: place such landmarks at once and "
+                "place them again if the next loop closure turns the heading by more than the threshold");
+  cmd->add_option("--replacement-correction", options->replacement_correction,
+                  "Known association, --replace-provisional: summed heading correction (rad) that triggers "
+                  "the re-placement")
       ->capture_default_str();
   cmd->callback([options] { run_mrclam(*options); });
 }

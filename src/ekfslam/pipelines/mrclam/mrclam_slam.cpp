@@ -11,6 +11,8 @@
 #include <stdexcept>
 #include <unordered_map>
 
+#include <Eigen/Cholesky>
+
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/core/chi_square.hpp"
 #include "ekfslam/eval/alignment.hpp"
@@ -161,6 +163,7 @@ class KnownAssociationUpdater {
                                          ? slam.filter().landmark(kCameraCalibrationId).offset
                                          : -1;
     bool updated = false;
+    bool established_fused = false;  // a reading of a mapped, not provisional landmark
     const double now = time;
     for (const auto& reading : readings) {
       Eigen::Matrix2d R = slam.config().measurement_noise(reading.range_bearing);
@@ -185,6 +188,25 @@ class KnownAssociationUpdater {
         slam.config().sensor.observe(slam.pose(), truth->position, &J_pose, &J_landmark);
         R += J_landmark * truth->std_dev.cwiseAbs2().asDiagonal() * J_landmark.transpose();
       } else if (!slam.filter().has_landmark(reading.landmark)) {
+        if (options_.replace_provisional_landmarks && holding(slam, calibration)) {
+          restart(provisional_[reading.landmark], reading, R, odometry_pose_);
+          initialize(slam, reading, calibration, R);
+          first_landmark_[reading.landmark] = slam.filter().landmark_mean(reading.landmark);
+          ++result.initialized;
+          continue;
+        }
+        if (holding(slam, calibration)) {
+          // Hold the latest reading; its odometry-relative pose restarts here.
+          Pending& pending = pending_[reading.landmark];
+          if (pending.readings == 0) pending.first_time = now;
+          ++pending.readings;
+          pending.reading = reading;
+          pending.R = R;
+          pending.anchor = odometry_pose_;
+          pending.relative_covariance.setZero();
+          continue;
+        }
+        pending_.erase(reading.landmark);  // the heading is known again: place it from here
         initialize(slam, reading, calibration, R);
         first_landmark_[reading.landmark] = slam.filter().landmark_mean(reading.landmark);
         ++result.initialized;
@@ -192,6 +214,11 @@ class KnownAssociationUpdater {
       } else {
         model.landmark_offset = slam.filter().landmark(reading.landmark).offset;
         note_ambiguity(slam, reading, result);
+        if (const auto it = provisional_.find(reading.landmark); it != provisional_.end()) {
+          restart(it->second, reading, R, odometry_pose_);
+        } else {
+          established_fused = true;
+        }
       }
       const Eigen::VectorXd x = slam.filter().mean();
       LinearizedObservation obs = linearize_reading(slam.config().sensor, model, x, x, reading.range_bearing, R);
@@ -243,6 +270,28 @@ class KnownAssociationUpdater {
       slam.filter().set_mean_entry(2, wrap_angle(slam.filter().mean()(2)));
     }
     if (updated && options_.first_estimates_jacobians && map_ == nullptr) pre_update_pose = prior_pose;
+    release_pending(slam, now, calibration, result);
+    review_provisional(slam, prior_pose.z(), established_fused, calibration, result);
+  }
+
+  /// Delayed initialisation: the odometry-only pose (a chain in its own frame) and, per
+  /// held landmark, the covariance of that pose relative to the held reading's.
+  void advance_odometry(const Eigen::Vector2d& velocity, double dt, const MrclamNoiseModel& noise) {
+    if (options_.delayed_initialization_heading_sigma <= 0.0 || dt <= 0.0) return;
+    Eigen::Matrix3d F;
+    Eigen::Matrix<double, 3, 2> G;
+    const Eigen::Vector3d next = models::unicycle_predict(odometry_pose_, velocity, dt, &F, &G);
+    if (!pending_.empty() || !provisional_.empty()) {
+      const Eigen::Vector2d variance = noise.odometry_noise_density(velocity) / dt;
+      const Eigen::Matrix3d Q = G * variance.asDiagonal() * G.transpose();
+      for (auto& [id, pending] : pending_) {
+        pending.relative_covariance = F * pending.relative_covariance * F.transpose() + Q;
+      }
+      for (auto& [id, pending] : provisional_) {
+        pending.relative_covariance = F * pending.relative_covariance * F.transpose() + Q;
+      }
+    }
+    odometry_pose_ = next;
   }
 
  private:
@@ -307,8 +356,133 @@ class KnownAssociationUpdater {
     slam.filter() = posterior;
   }
 
+  struct Pending {
+    RangeBearingReading reading;
+    Eigen::Matrix2d R = Eigen::Matrix2d::Identity();
+    Eigen::Vector3d anchor = Eigen::Vector3d::Zero();  ///< odometry-chain pose at the reading
+    Eigen::Matrix3d relative_covariance = Eigen::Matrix3d::Zero();
+    double first_time = 0.0;
+    long readings = 0;
+  };
+
+  // Whether a new landmark is held: the heading's variance *relative to the map* (the
+  // pose's conditioned on the landmarks; the map's own, shared heading uncertainty does
+  // not misplace a landmark relative to the others) exceeds the threshold. With no
+  // landmark mapped there is nothing to re-observe, so nothing is held.
+  // Provisional landmarks (re-placement mode) do not count as the map here.
+  bool holding(const RangeBearingSlam& slam, Eigen::Index calibration) const {
+    const double threshold = options_.delayed_initialization_heading_sigma;
+    if (threshold <= 0.0 || calibration >= 0 || map_ != nullptr) return false;
+    return relative_heading_variance(slam) > threshold * threshold;
+  }
+
+  // The heading variance conditioned on the established (not provisional) landmarks;
+  // 0 with none.
+  double relative_heading_variance(const RangeBearingSlam& slam) const {
+    std::vector<Eigen::Index> offsets;
+    for (const LandmarkSlot& slot : slam.filter().landmarks()) {
+      if (!provisional_.contains(slot.id)) offsets.push_back(slot.offset);
+    }
+    if (offsets.empty()) return 0.0;
+    const Eigen::MatrixXd P = slam.filter().covariance();
+    const auto m = static_cast<Eigen::Index>(2 * offsets.size());
+    Eigen::MatrixXd map_block(m, m);
+    Eigen::VectorXd cross(m);
+    for (Eigen::Index a = 0; a < m; ++a) {
+      const Eigen::Index row = offsets[static_cast<std::size_t>(a / 2)] + a % 2;
+      cross(a) = P(row, 2);
+      for (Eigen::Index b = 0; b < m; ++b) map_block(a, b) = P(row, offsets[static_cast<std::size_t>(b / 2)] + b % 2);
+    }
+    return P(2, 2) - cross.dot(map_block.ldlt().solve(cross));
+  }
+
+  static void restart(Pending& pending, const RangeBearingReading& reading, const Eigen::Matrix2d& R,
+                      const Eigen::Vector3d& anchor) {
+    pending.reading = reading;
+    pending.R = R;
+    pending.anchor = anchor;
+    pending.relative_covariance.setZero();
+  }
+
+  // The landmark the held reading gives, as an equivalent reading from the current
+  // odometry-chain pose o: z = h(o, g(anchor, z_held)), its noise adding the relative
+  // odometry's covariance (the filter's pose then places it).
+  static LinearizedObservation equivalent_reading(const models::RangeBearingSensor& sensor,
+                                                  const Eigen::Vector3d& odometry_pose, const Pending& pending) {
+    Eigen::Matrix2d G_z;
+    const Eigen::Vector2d landmark = sensor.inverse(pending.anchor, pending.reading.range_bearing, nullptr, &G_z);
+    Eigen::Matrix<double, 2, 3> J_pose;
+    Eigen::Matrix2d J_landmark;
+    LinearizedObservation out;
+    out.innovation = sensor.observe(odometry_pose, landmark, &J_pose, &J_landmark);
+    const Eigen::Matrix2d J_z = J_landmark * G_z;
+    out.R = J_pose * pending.relative_covariance * J_pose.transpose() + J_z * pending.R * J_z.transpose();
+    return out;
+  }
+
+  void place(RangeBearingSlam& slam, const Pending& pending, Eigen::Index calibration) {
+    const LinearizedObservation z = equivalent_reading(slam.config().sensor, odometry_pose_, pending);
+    initialize(slam, {pending.reading.landmark, z.innovation}, calibration, z.R);
+    first_landmark_[pending.reading.landmark] = slam.filter().landmark_mean(pending.reading.landmark);
+  }
+
+  // Re-places the provisional landmarks, each from its latest reading through the
+  // corrected pose. (Moving them as a rigid set, by the SE(2) transform that best carries
+  // the filter's estimates to those placements, measured worse: robot 2 landmarks 0.154
+  // against 0.145 m, docs/mrclam_slam.md.)
+  void replace_provisional(RangeBearingSlam& slam, Eigen::Index calibration, MrclamSlamResult& result) {
+    for (const auto& [id, pending] : provisional_) {
+      slam.filter().remove_landmark(id);
+      place(slam, pending, calibration);
+      ++result.delayed_initializations;
+    }
+  }
+
+  // Re-placement mode, after a scan: once a mapped (not provisional) landmark has been
+  // re-sighted, the heading corrections since are summed; if they exceed the threshold
+  // the provisional landmarks were placed from a heading that far off and the EKF's
+  // linearised correlations will not rotate them back: they are removed and placed
+  // again from their latest readings through the corrected pose. Once the heading
+  // relative to the mapped landmarks is known again without that, they are kept.
+  void review_provisional(RangeBearingSlam& slam, double prior_heading, bool established_fused,
+                          Eigen::Index calibration, MrclamSlamResult& result) {
+    if (provisional_.empty()) return;
+    if (established_fused) heading_correction_ += wrap_angle(slam.pose().z() - prior_heading);
+    if (std::abs(heading_correction_) > options_.provisional_replacement_correction) {
+      replace_provisional(slam, calibration, result);
+      provisional_.clear();
+      heading_correction_ = 0.0;
+      return;
+    }
+    if (established_fused && !holding(slam, calibration)) {
+      provisional_.clear();
+      heading_correction_ = 0.0;
+    }
+  }
+
+  // Places the held landmarks once the heading is known again (or after the maximum hold).
+  void release_pending(RangeBearingSlam& slam, double now, Eigen::Index calibration, MrclamSlamResult& result) {
+    if (pending_.empty()) return;
+    const bool heading_known = !holding(slam, calibration);
+    for (auto it = pending_.begin(); it != pending_.end();) {
+      const Pending& pending = it->second;
+      if (!heading_known && now - pending.first_time < options_.delayed_initialization_max_seconds) {
+        ++it;
+        continue;
+      }
+      place(slam, pending, calibration);
+      ++result.initialized;
+      ++result.delayed_initializations;
+      it = pending_.erase(it);
+    }
+  }
+
   const MrclamSlamOptions& options_;
   const MrclamDataset* map_;
+  Eigen::Vector3d odometry_pose_ = Eigen::Vector3d::Zero();
+  std::map<LandmarkId, Pending> pending_;
+  std::map<LandmarkId, Pending> provisional_;  ///< re-placement mode: placed, latest reading
+  double heading_correction_ = 0.0;
   std::unordered_map<LandmarkId, Eigen::Vector2d> first_landmark_;
   std::unordered_map<LandmarkId, std::deque<double>> recent_readings_;
   double gate_;
@@ -413,6 +587,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     const MrclamEvent& event = stream.events[i];
     const auto t0 = Clock::now();
     predict(slam, velocity, event.time - last_time, noise, pre_update_pose);
+    if (known_association) updater.advance_odometry(velocity, event.time - last_time, noise);
     last_time = event.time;
     bool scan = false;
     if (event.kind == MrclamEvent::Kind::kOdometry) {

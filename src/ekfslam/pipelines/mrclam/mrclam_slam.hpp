@@ -62,6 +62,25 @@ struct MrclamSlamOptions {
   /// FEJ: a landmark whose estimate has moved more than this (m) from its first
   /// estimate is re-linearised there (the first estimate is reset).
   double first_estimate_reset_distance = 0.25;
+  /// Known association, delayed initialisation: a landmark first seen while the heading
+  /// std relative to the map (the pose's conditioned on the mapped landmarks) exceeds
+  /// this (rad; 0 = off), i.e. after a long blind stretch, is not placed
+  /// from that badly known pose. Its latest reading is held with the odometry-only
+  /// pose since then (and that relative pose's covariance), and the landmark enters
+  /// the filter once the heading std is back below the threshold (after a re-sighting
+  /// of a mapped landmark), placed through the corrected current pose: the relative
+  /// odometry over the hold is good, the absolute heading at the sighting was not.
+  double delayed_initialization_heading_sigma = 0.0;
+  /// Instead of holding them, place such landmarks at once but provisionally: if the
+  /// heading corrections after the next re-sighting of a mapped landmark sum to more
+  /// than `provisional_replacement_correction`, they are removed and placed again from their latest readings
+  /// (carried by the odometry since) through the corrected pose.
+  bool replace_provisional_landmarks = false;
+  /// Re-placement: the summed heading correction (rad) beyond which the provisional
+  /// landmarks are placed again (smaller rotations the EKF's update handles).
+  double provisional_replacement_correction = 0.2;
+  /// Delayed initialisation: a landmark held this long (s) enters the filter anyway.
+  double delayed_initialization_max_seconds = 30.0;
   /// Known association: fuse a scan's gated readings in one batched update.
   bool batch_update = false;
   CovarianceUpdateForm covariance_form = CovarianceUpdateForm::kJoseph;
@@ -137,6 +156,7 @@ struct MrclamSlamResult {
   long separability_other_nearer = 0;
   long readings = 0, updates = 0, rejected = 0, downweighted = 0, initialized = 0, removed = 0;
   long first_estimate_resets = 0;  ///< FEJ re-anchorings
+  long delayed_initializations = 0;  ///< landmarks placed after a hold (delayed initialisation)
   /// The camera calibration estimated online (range scale error, bearing bias [rad]).
   Eigen::Vector2d camera_calibration = Eigen::Vector2d::Zero();
   MrclamStreamCounts stream_counts;
