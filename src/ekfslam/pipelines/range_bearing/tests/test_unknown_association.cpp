@@ -16,6 +16,8 @@
 
 #include <cmath>
 #include <cstdio>
+#include <map>
+#include <utility>
 #include <numbers>
 #include <string>
 
@@ -261,6 +263,22 @@ Scored run(const sim::Simulation2d& simulation, AssociationMethod method) {
   return run(simulation, method, matched_unknown_config(simulation.config));
 }
 
+// The sparse-world runs two tests share (seeds 1-4), computed once per test binary:
+// the simulations and their default-config runs are deterministic.
+const sim::Simulation2d& sparse_simulation(std::uint64_t seed) {
+  static std::map<std::uint64_t, sim::Simulation2d> cache;
+  auto it = cache.find(seed);
+  if (it == cache.end()) it = cache.emplace(seed, sim::simulate_2d(sparse_world(seed))).first;
+  return it->second;
+}
+const Scored& sparse_run(std::uint64_t seed, AssociationMethod method) {
+  static std::map<std::pair<std::uint64_t, int>, Scored> cache;
+  const std::pair<std::uint64_t, int> key{seed, static_cast<int>(method)};
+  auto it = cache.find(key);
+  if (it == cache.end()) it = cache.emplace(key, run(sparse_simulation(seed), method)).first;
+  return it->second;
+}
+
 void print(const char* what, const Scored& s, int steps) {
   std::printf(
       "%-28s wrong %5ld/%6ld = %.4f  paired-right %.4f  map %3d (clutter %d unmatched %d dup %d) "
@@ -325,11 +343,12 @@ TEST(Sim2dUnknown, NormalWorldJcbbAssociatesLikeKnownCorrespondences) {
 // this seed, 1.16x RMS over six). The footprint pre-selection keeps the pairs scored
 // per reading near the ~30 landmarks within reach, a tenth of the map.
 TEST(Sim2dUnknown, CrowdedWorldJcbbBeatsNearestNeighbour) {
-  const sim::Simulation2d simulation = sim::simulate_2d(crowded_world(1, 1000));
+  constexpr int kSteps = 1000;
+  const sim::Simulation2d simulation = sim::simulate_2d(crowded_world(1, kSteps));
   const Scored jcbb = run(simulation, AssociationMethod::kJcbb);
   const Scored nn = run(simulation, AssociationMethod::kNearestNeighbour);
-  print("crowded jcbb", jcbb, 1000);
-  print("crowded nn", nn, 1000);
+  print("crowded jcbb", jcbb, kSteps);
+  print("crowded nn", nn, kSteps);
   EXPECT_LE(jcbb.score.wrong_rate(), 0.01);
   EXPECT_LT(5.0 * jcbb.score.wrong_rate(), nn.score.wrong_rate());
   EXPECT_EQ(jcbb.score.duplicate_landmarks, 0);
@@ -344,7 +363,7 @@ TEST(Sim2dUnknown, CrowdedWorldJcbbBeatsNearestNeighbour) {
   RangeBearingSlamConfig radius = matched_unknown_config(simulation.config);
   radius.association_radius = 3.0;
   const Scored filtered = run(simulation, AssociationMethod::kJcbb, radius);
-  print("crowded jcbb, 3 m pre-filter", filtered, 1000);
+  print("crowded jcbb, 3 m pre-filter", filtered, kSteps);
   std::printf("pairs scored per reading with the pre-filter %.1f\n",
               static_cast<double>(filtered.result.pairs_tested) /
                   static_cast<double>(filtered.result.readings));
@@ -364,9 +383,9 @@ TEST(Sim2dUnknown, SparseNoisyScansJcbbBeatsGreedyAndGlobalNearestNeighbour) {
       AssociationMethod::kNearestNeighbour, AssociationMethod::kNearestNeighbourOneToOne,
       AssociationMethod::kGlobalNearestNeighbour, AssociationMethod::kJcbb};
   for (std::uint64_t seed = 1; seed <= 3; ++seed) {
-    const sim::Simulation2d simulation = sim::simulate_2d(sparse_world(seed));
+    const sim::Simulation2d& simulation = sparse_simulation(seed);
     for (int m = 0; m < 4; ++m) {
-      const Scored s = run(simulation, methods[m]);
+      const Scored& s = sparse_run(seed, methods[m]);
       print(("sparse seed " + std::to_string(seed) + " " +
              std::string(association::method_name(methods[m])))
                 .c_str(),
@@ -397,10 +416,10 @@ TEST(Sim2dUnknown, SparseNoisyScansJcbbBeatsGreedyAndGlobalNearestNeighbour) {
 TEST(Sim2dUnknown, SequentialUpdatesAssociateBetterThanBatch) {
   long sequential = 0, batch = 0;
   for (std::uint64_t seed = 1; seed <= 4; ++seed) {
-    const sim::Simulation2d simulation = sim::simulate_2d(sparse_world(seed));
+    const sim::Simulation2d& simulation = sparse_simulation(seed);
     RangeBearingSlamConfig config = matched_unknown_config(simulation.config);
-    ASSERT_FALSE(config.batch_update);
-    sequential += run(simulation, AssociationMethod::kJcbb, config).score.wrong;
+    ASSERT_FALSE(config.batch_update);  // so sparse_run is the sequential run
+    sequential += sparse_run(seed, AssociationMethod::kJcbb).score.wrong;
     config.batch_update = true;
     batch += run(simulation, AssociationMethod::kJcbb, config).score.wrong;
   }
