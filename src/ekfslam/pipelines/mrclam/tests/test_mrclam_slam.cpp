@@ -67,6 +67,7 @@ struct RobotFigures {
   double dead_reckoning_raw = 0.0;
   double dead_reckoning_aligned = 0.0;
   long readings = 0, rejected = 0;
+  long delayed_initializations = 0;
   // Known association: readings for which another landmark is nearer than the true one
   // on the run's own map and pose (MrclamSlamResult::separability_*).
   double other_landmark_nearer = 0.0;
@@ -82,6 +83,7 @@ RobotFigures evaluate(int robot, const MrclamCalibrationOptions& calibration, Mr
   figures.slam = mrclam_metrics(result);
   figures.readings = result.readings;
   figures.rejected = result.rejected;
+  figures.delayed_initializations = result.delayed_initializations;
   if (result.separability_readings > 0) {
     figures.other_landmark_nearer = static_cast<double>(result.separability_other_nearer) /
                                     static_cast<double>(result.separability_readings);
@@ -203,6 +205,39 @@ TEST(MrclamSlam, KnownAssociationMeetsTheTargetsOnEveryRobot) {
   }
   EXPECT_LE(mean_aligned, 0.20);
   EXPECT_GT(mean_in_band, 0.5);
+}
+
+// Provisional landmarks (MrclamSlamOptions::replace_provisional_landmarks, off by
+// default): landmarks first seen while the heading relative to the mapped landmarks is
+// uncertain beyond 0.05 rad are placed again from their latest readings (carried by the
+// odometry since) when the next loop closure turns the heading by more than 0.2 rad.
+// Measured (this commit): robot 2 aligned ATE 0.257 -> 0.243 m, landmarks 0.165 ->
+// 0.145 m (8 re-placed), within the targets; robots 1 and 5 unchanged (no such
+// closure); robots 3 and 4 re-place 7 each and lose a little (ATE 0.098 -> 0.107 and
+// 0.232 -> 0.247 m, landmarks 0.093 -> 0.112 and 0.105 -> 0.144 m) but stay within
+// the targets. The bounds are the targets; robot 2 must gain at least 0.01 m on both.
+TEST(MrclamSlam, ProvisionalLandmarksBringRobot2WithinTheTargets) {
+  MrclamSlamOptions options;
+  options.delayed_initialization_heading_sigma = 0.05;
+  options.replace_provisional_landmarks = true;
+  options.provisional_replacement_correction = 0.2;
+  for (int robot = 2; robot <= 4; ++robot) {
+    SCOPED_TRACE("robot " + std::to_string(robot));
+    const RobotFigures f = evaluate(robot, {}, options, false);
+    std::printf("robot %d, provisional landmarks: ATE aligned %.3f raw %.3f m, landmarks aligned %.3f m, "
+                "re-placed %ld, NEES in band %.2f\n",
+                robot, f.slam.ate_aligned_rmse, f.slam.ate_rmse, f.slam.landmark_aligned_rmse,
+                f.delayed_initializations, f.slam.nees_fraction_in_band);
+    EXPECT_EQ(f.slam.landmarks, 15u);
+    EXPECT_GT(f.delayed_initializations, 0);
+    EXPECT_LE(f.slam.ate_aligned_rmse, 0.25);
+    EXPECT_LE(f.slam.landmark_aligned_rmse, 0.15);
+    if (robot == 2) {
+      const RobotFigures& plain = shipped()[1];
+      EXPECT_LT(f.slam.ate_aligned_rmse, plain.slam.ate_aligned_rmse - 0.01);
+      EXPECT_LT(f.slam.landmark_aligned_rmse, plain.slam.landmark_aligned_rmse - 0.01);
+    }
+  }
 }
 
 TEST(MrclamSlam, LocalisationWithTheTrueMapIsTheYardstick) {

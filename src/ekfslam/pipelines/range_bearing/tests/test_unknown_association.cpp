@@ -17,9 +17,9 @@
 #include <cmath>
 #include <cstdio>
 #include <map>
-#include <utility>
 #include <numbers>
 #include <string>
+#include <utility>
 
 #include "ekfslam/pipelines/range_bearing/sim2d_unknown.hpp"
 
