@@ -99,9 +99,11 @@ TEST_F(SwingSampleRun, SwingErrorWithinThreeDegrees) {
   ASSERT_EQ(errors_->frames, 220);
   EXPECT_EQ(errors_->missing_frames, 0);
   EXPECT_EQ(errors_->first_loop_closure_frame, -1);  // a calibration swing, no revolution
-  // Issue 5: within +/-3 deg before the first loop closure; measured 0.52 deg max, 0.14 rms.
-  EXPECT_LT(errors_->max_abs_error_before_deg, 3.0);
-  EXPECT_LT(errors_->rms_error_deg, 0.3);
+  // Issue 5: within +/-3 deg before the first loop closure. Measured 0.33 deg max, 0.08 rms
+  // (0.52 / 0.14 before the structure refinement); bound: the paper's +/-1 deg after its
+  // loop closure, which this calibration-only run should already meet.
+  EXPECT_LT(errors_->max_abs_error_before_deg, 1.0);
+  EXPECT_LT(errors_->rms_error_deg, 0.2);
   EXPECT_LT(std::abs(errors_->final_error_deg), 0.5);
   // The std is meaningful: not zero after the reference frame.
   EXPECT_GT(result_->frames.back().swing_std_rad, 0.0);
