@@ -33,9 +33,6 @@ struct MrclamOptions {
   double delayed_init_max_seconds = 30.0;
   bool replace_provisional = false;
   double replacement_correction = 0.2;
-  double track_max_gap = 0.0;
-  double track_gate = 0.99;
-  double track_ambiguity_ratio = 10.0;
 };
 
 double fused_share(const pipelines::MrclamSlamResult& result) {
@@ -55,15 +52,10 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.delayed_initialization_max_seconds = options.delayed_init_max_seconds;
   slam.replace_provisional_landmarks = options.replace_provisional;
   slam.provisional_replacement_correction = options.replacement_correction;
-  slam.track_max_gap = options.track_max_gap;
-  slam.track_gate_probability = options.track_gate;
-  slam.track_ambiguity_ratio = options.track_ambiguity_ratio;
 }
 
 void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& entry) {
   entry["withheld_readings"] = result.withheld_readings;
-  entry["continued_readings"] = result.continued_readings;
-  entry["ambiguous_continuations"] = result.ambiguous_continuations;
   entry["fused_share_of_readings"] = fused_share(result);
   entry["running_wrong_barcode_mapped"] = result.running_wrong_barcode_mapped;
   entry["running_wrong_barcode_unmapped"] = result.running_wrong_barcode_unmapped;
@@ -345,18 +337,6 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_option("--seldom-seen-exempt", options->seldom_seen_exempt,
                   "Unknown association: landmarks with this many detections are never removed as seldom "
                   "seen (0 = none)")
-      ->capture_default_str();
-  cmd->add_option("--track-max-gap", options->track_max_gap,
-                  "Unknown association: pair a reading that continues the track of a landmark's recent "
-                  "readings (carried by odometry) with that landmark; tracks end after this gap [s] "
-                  "(0 = off)")
-      ->capture_default_str();
-  cmd->add_option("--track-gate", options->track_gate,
-                  "Unknown association: chi-square probability of the track continuation gate")
-      ->capture_default_str();
-  cmd->add_option("--track-ambiguity-ratio", options->track_ambiguity_ratio,
-                  "Unknown association: a continuation is ambiguous when another track or reading is "
-                  "within this likelihood ratio")
       ->capture_default_str();
   cmd->add_option("--delayed-init-heading-sigma", options->delayed_init_heading_sigma,
                   "Known association: landmarks first seen while the heading std exceeds this (rad) are "

@@ -4,8 +4,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
-#include <cstdlib>
 #include <deque>
 #include <cmath>
 #include <iterator>
@@ -547,24 +545,6 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   config.withheld_to_tentative = options.withheld_to_tentative;
   config.fusion_gate_recent_scans = options.fusion_gate_recent_scans;
   config.seldom_seen_exempt_detections = options.seldom_seen_exempt_detections;
-  config.track_max_gap = options.track_max_gap;
-  config.track_gate_probability = options.track_gate_probability;
-  config.track_ambiguity_ratio = options.track_ambiguity_ratio;
-  Eigen::Vector2d velocity = Eigen::Vector2d::Zero();
-  {
-    const double keep_r = 2.0 * (1.0 - noise.range_error_correlation);
-    const double keep_b = 2.0 * (1.0 - noise.bearing_error_correlation);
-    config.track_noise = [&noise, &velocity, keep_r, keep_b](const Eigen::Vector2d& z,
-                                                             const Eigen::Matrix2d& R, double dt) {
-      // Odometry error over the gap: position (speed density) and heading (turn density).
-      const Eigen::Vector2d q = noise.odometry_noise_density(velocity) * std::max(dt, 0.0);
-      const double r = std::max(z.x(), 0.1);
-      Eigen::Matrix2d C = Eigen::Vector2d(keep_r * R(0, 0) + q.x(),
-                                          keep_b * R(1, 1) + q.y() + q.x() / (r * r))
-                              .asDiagonal();
-      return C;
-    };
-  }
   RecentReadings recent_readings(options.correlation_window);
   const bool correlated_unknown = !known_map && options.association != MrclamAssociation::kKnown &&
                                   options.correlation_window > 0.0;
@@ -592,6 +572,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   std::vector<std::pair<LandmarkId, int>> assigned_readings;
   std::vector<double> nis_right, nis_wrong;  // NIS of fused readings, by running label
 
+  Eigen::Vector2d velocity = Eigen::Vector2d::Zero();
   std::optional<Eigen::Vector3d> pre_update_pose;
   double last_time = stream.events[start.first_event].time;
   double last_record = -1e300;
@@ -634,14 +615,8 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
         const ScanStatistics stats =
             slam.observe_unknown(unknown, options.association == MrclamAssociation::kJcbb
                                               ? AssociationMethod::kJcbb
-                                              : AssociationMethod::kNearestNeighbourOneToOne,
-                              event.time);
+                                              : AssociationMethod::kNearestNeighbourOneToOne);
         for (std::size_t k = 0; k < unknown.size(); ++k) {
-          if (std::getenv("EKFSLAM_TRACK_DEBUG") && k < stats.track_serials.size()) {
-            std::fprintf(stderr, "TRK %.3f %d %ld %ld %ld\n", event.time, unknown_subjects[k],
-                         stats.track_serials[k], k < stats.assigned.size() ? stats.assigned[k] : -9,
-                         k < stats.tentative_ids.size() ? stats.tentative_ids[k] : -9);
-          }
           const LandmarkId tentative = k < stats.tentative_ids.size() ? stats.tentative_ids[k] : -1;
           const LandmarkId mapped = k < stats.assigned.size() ? stats.assigned[k] : -1;
           if (correlated_unknown && (mapped >= 0 || tentative >= 0)) {
@@ -681,8 +656,6 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
         }
         result.updates += stats.updated;
         result.withheld_readings += stats.withheld;
-        result.continued_readings += stats.continued;
-        result.ambiguous_continuations += stats.continuation_ambiguous;
         result.rejected += stats.rejected;
         result.initialized += stats.initialized;
         result.removed += stats.removed;

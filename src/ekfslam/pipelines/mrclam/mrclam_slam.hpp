@@ -101,13 +101,6 @@ struct MrclamSlamOptions {
   /// Unknown association: landmarks with this many detections are exempt from the
   /// seldom-seen removal (0 = none).
   int seldom_seen_exempt_detections = 0;
-  /// Unknown association: track continuation (RangeBearingSlamConfig::track_max_gap,
-  /// seconds; 0 = off), its gate and ambiguity ratio. The continuation's covariance is
-  /// the difference of two correlated readings, 2 (1 - rho) R per component, plus the
-  /// odometry's error over the gap.
-  double track_max_gap = 0.0;
-  double track_gate_probability = 0.99;
-  double track_ambiguity_ratio = 10.0;
   /// The record keeps one pose per this many seconds (and one at every scan).
   double record_interval = 0.05;
   /// Called every ~5 % of the events with the fraction done (for progress output).
@@ -142,8 +135,6 @@ struct MrclamSlamResult {
   long associated_readings = 0;
   /// Readings the association paired but the conservative fusion held back.
   long withheld_readings = 0;
-  long continued_readings = 0;    ///< paired through track continuation
-  long ambiguous_continuations = 0;
   /// Diagnostics of the fused readings, labelled by the landmarks' *running* majority
   /// barcode at the time of the reading: wrong ones whose barcode is another mapped
   /// landmark's label (a wrong pairing between mapped landmarks) or no landmark's yet

@@ -41,24 +41,13 @@ Eigen::MatrixXd gather_covariance(const CompressedEkfSlam& filter,
   return filter.covariance_of(indices);
 }
 
-// base (+) (from^-1 (+) to): the motion from `from` to `to`, applied at `base`.
-Eigen::Vector3d carry_increment(const Eigen::Vector3d& base, const Eigen::Vector3d& from,
-                                const Eigen::Vector3d& to) {
-  const double c = std::cos(from.z()), s = std::sin(from.z());
-  const Eigen::Vector2d d = to.head<2>() - from.head<2>();
-  const Eigen::Vector2d local(c * d.x() + s * d.y(), -s * d.x() + c * d.y());
-  const double cb = std::cos(base.z()), sb = std::sin(base.z());
-  return {base.x() + cb * local.x() - sb * local.y(), base.y() + sb * local.x() + cb * local.y(),
-          wrap_angle(base.z() + wrap_angle(to.z() - from.z()))};
-}
-
 }  // namespace
 
 template <class Filter>
 BasicRangeBearingSlam<Filter>::BasicRangeBearingSlam(const RangeBearingSlamConfig& config,
                                                      const Eigen::Vector3d& initial_pose,
                                                      const Eigen::Matrix3d& initial_covariance)
-    : odometry_pose_(initial_pose), config_(config), filter_(3) {
+    : config_(config), filter_(3) {
   filter_.set_platform(initial_pose, initial_covariance);
 }
 
@@ -77,14 +66,12 @@ void BasicRangeBearingSlam<Filter>::predict_unicycle(const Eigen::Vector2d& odom
       models::unicycle_predict(filter_.platform_mean(), odometry, dt, &J_pose, &J_control);
   const Eigen::Vector2d sigma(config_.sigma_speed, config_.sigma_turn_rate);
   const Eigen::Matrix3d Q = J_control * sigma.cwiseAbs2().asDiagonal() * J_control.transpose();
-  odometry_pose_ = carry_increment(odometry_pose_, filter_.platform_mean(), next);
   filter_.predict(next, J_pose, Q);
 }
 
 template <class Filter>
 void BasicRangeBearingSlam<Filter>::predict(const Eigen::Vector3d& new_pose,
                                             const Eigen::Matrix3d& F, const Eigen::Matrix3d& Q) {
-  odometry_pose_ = carry_increment(odometry_pose_, filter_.platform_mean(), new_pose);
   filter_.predict(new_pose, F, Q);
   wrap_heading();
 }
@@ -247,67 +234,8 @@ LandmarkId BasicRangeBearingSlam<Filter>::allocate_id() {
 }
 
 template <class Filter>
-typename BasicRangeBearingSlam<Filter>::TrackContinuation
-BasicRangeBearingSlam<Filter>::continue_tracks(
-    const std::vector<Eigen::Vector2d>& readings, const std::vector<char>& usable, double time,
-    ScanStatistics& stats) const {
-  const std::size_t n = readings.size();
-  TrackContinuation result;
-  result.track_of.assign(n, -1);
-  result.inside.assign(n * tracks_.size(), 0);
-  std::vector<int>& track_of = result.track_of;
-  const double gate = association::chi_square_gate(config_.track_gate_probability, 2);
-  const double log_ratio = std::log(std::max(config_.track_ambiguity_ratio, 1.0));
-  struct Pair {
-    double cost;  // negative log-likelihood up to a constant: d2 + log det C
-    std::size_t i;
-    std::size_t k;
-  };
-  std::vector<Pair> pairs;
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!usable[i]) continue;
-    const Eigen::Matrix2d R = noise_for(readings[i]);
-    for (std::size_t k = 0; k < tracks_.size(); ++k) {
-      const Eigen::Vector2d predicted = config_.sensor.observe(odometry_pose_, tracks_[k].position);
-      if (!predicted.allFinite()) continue;
-      const Eigen::Vector2d v = models::RangeBearingSensor::residual(readings[i], predicted);
-      const Eigen::Matrix2d C = config_.track_noise
-                                    ? config_.track_noise(readings[i], R, time - tracks_[k].time)
-                                    : Eigen::Matrix2d(2.0 * R);
-      const Eigen::LDLT<Eigen::Matrix2d> ldlt(C);
-      if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0)) continue;
-      const double d2 = v.dot(ldlt.solve(v));
-      if (d2 <= gate) {
-        pairs.push_back({d2 + ldlt.vectorD().array().log().sum(), i, k});
-        result.inside[i * tracks_.size() + k] = 1;
-      }
-    }
-  }
-  std::stable_sort(pairs.begin(), pairs.end(),
-                   [](const Pair& a, const Pair& b) { return a.cost < b.cost; });
-  std::vector<char> reading_taken(n, 0), track_taken(tracks_.size(), 0);
-  for (const Pair& p : pairs) {
-    if (reading_taken[p.i] || track_taken[p.k]) continue;
-    reading_taken[p.i] = 1;
-    track_taken[p.k] = 1;
-    // Ambiguous when another track for this reading, or another reading for this
-    // track, is within the likelihood ratio (2 log ratio in cost).
-    bool ambiguous = false;
-    for (const Pair& q : pairs) {
-      if ((q.i == p.i) != (q.k == p.k) && q.cost - p.cost < 2.0 * log_ratio) {
-        ambiguous = true;
-        break;
-      }
-    }
-    track_of[p.i] = ambiguous ? -2 : static_cast<int>(p.k);
-    if (ambiguous) ++stats.continuation_ambiguous;
-  }
-  return result;
-}
-
-template <class Filter>
 ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
-    const std::vector<Eigen::Vector2d>& readings, AssociationMethod method, double time) {
+    const std::vector<Eigen::Vector2d>& readings, AssociationMethod method) {
   ++scan_;
   const double start = thread_seconds();
   ScanStatistics stats;
@@ -407,56 +335,8 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
     if (!usable[i]) return std::nullopt;
     return linearize_marginal(id, readings[i]);
   };
-  association::CompatibilityTable table =
+  const association::CompatibilityTable table =
       association::individual_compatibility(marginal, n, candidates, linearize_pair, options);
-  // Track continuation: a reading continuing the track of a mapped landmark keeps only
-  // that landmark as its candidate, and the landmark is no other reading's candidate.
-  const bool tracking = config_.track_max_gap > 0.0 && std::isfinite(time);
-  std::vector<int> track_of(n, -1);
-  if (tracking) {
-    std::erase_if(tracks_, [&](const ReadingTrack& t) {
-      return !(time - t.time <= config_.track_max_gap);
-    });
-    const TrackContinuation continuation = continue_tracks(readings, usable, time, stats);
-    track_of = continuation.track_of;
-    if (config_.track_excludes_others) {
-      // Landmarks with a live track: a reading outside all of their tracks' gates is
-      // not theirs.
-      std::unordered_map<LandmarkId, std::vector<std::size_t>> tracks_of;
-      for (std::size_t k = 0; k < tracks_.size(); ++k) {
-        if (tracks_[k].landmark >= 0 && filter_.has_landmark(tracks_[k].landmark)) {
-          tracks_of[tracks_[k].landmark].push_back(k);
-        }
-      }
-      for (std::size_t i = 0; i < n; ++i) {
-        std::erase_if(table.candidates[i], [&](const association::Candidate& c) {
-          const auto it = tracks_of.find(c.landmark);
-          if (it == tracks_of.end()) return false;
-          return std::none_of(it->second.begin(), it->second.end(), [&](std::size_t k) {
-            return continuation.inside[i * tracks_.size() + k] != 0;
-          });
-        });
-      }
-    }
-    for (std::size_t i = 0; i < n; ++i) {
-      if (track_of[i] < 0) continue;
-      const LandmarkId id = tracks_[static_cast<std::size_t>(track_of[i])].landmark;
-      if (id < 0 || !filter_.has_landmark(id)) continue;
-      auto& list = table.candidates[i];
-      const auto it = std::find_if(list.begin(), list.end(), [id](const association::Candidate& c) {
-        return c.landmark == id;
-      });
-      if (it == list.end()) continue;  // the track's landmark fails the association gate
-      const association::Candidate kept = *it;
-      list.assign(1, kept);
-      for (std::size_t j = 0; j < n; ++j) {
-        if (j == i) continue;
-        std::erase_if(table.candidates[j],
-                      [id](const association::Candidate& c) { return c.landmark == id; });
-      }
-      ++stats.continued;
-    }
-  }
   const association::Association chosen =
       association::associate(marginal, table, method, config_.jcbb);
   stats.pairs_tested = table.pairs_tested;
@@ -659,28 +539,6 @@ ScanStatistics BasicRangeBearingSlam<Filter>::observe_unknown(
     fresh.push_back(i);
   }
   handle_new_readings(readings, fresh, gate, stats);
-
-  if (tracking) {
-    // The tracks take this scan's readings: placed through the odometry-only pose,
-    // labelled with the landmark (mapped or tentative) the reading went to.
-    const std::size_t existing = tracks_.size();
-    stats.track_serials.assign(n, -1);
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!usable[i] || track_of[i] == -2) continue;
-      const LandmarkId label = stats.assigned[i] >= 0 ? stats.assigned[i] : stats.tentative_ids[i];
-      const Eigen::Vector2d position = config_.sensor.inverse(odometry_pose_, readings[i]);
-      if (track_of[i] >= 0 && static_cast<std::size_t>(track_of[i]) < existing) {
-        ReadingTrack& track = tracks_[static_cast<std::size_t>(track_of[i])];
-        track.position = position;
-        track.time = time;
-        if (label >= 0) track.landmark = label;
-        stats.track_serials[i] = track.serial;
-      } else {
-        tracks_.push_back({label, next_track_serial_, position, time});
-        stats.track_serials[i] = next_track_serial_++;
-      }
-    }
-  }
   return stats;
 }
 

@@ -136,31 +136,6 @@ struct RangeBearingSlamConfig {
   /// a landmark placed from a long-range reading (range sigma above half the spacing
   /// of close landmarks) can sit between two of them and absorb both. Infinite = off.
   double max_initialization_range = std::numeric_limits<double>::infinity();
-  /// Track continuation (observe_unknown given the scan's time): the latest reading of
-  /// each landmark is kept as a track, placed through the odometry alone (the filter's
-  /// corrections do not move it). A reading that continues a track, i.e. lies within
-  /// the `track_gate_probability` gate of the track's reading carried to the current
-  /// pose, with no other track or reading within a likelihood ratio of
-  /// `track_ambiguity_ratio`, is paired with the track's mapped landmark (if it passes
-  /// the association gate of that landmark) and no other reading of the scan may take
-  /// that landmark. Why: a camera's successive readings of one landmark share most of
-  /// their error, so they agree far more tightly than a reading agrees with the
-  /// landmark's estimate; close neighbours that one reading cannot tell apart stay
-  /// apart along their tracks. Tracks older than `track_max_gap` seconds end.
-  /// 0 = off.
-  double track_max_gap = 0.0;
-  double track_gate_probability = 0.99;
-  double track_ambiguity_ratio = 10.0;
-  /// A reading outside the gate of every live track of a mapped landmark is not paired
-  /// with that landmark (its readings should continue its track): what keeps an
-  /// unmapped close neighbour's readings out of a landmark seen a moment ago.
-  bool track_excludes_others = true;
-  /// Covariance of (reading - track's reading carried to the current pose), given the
-  /// reading, its default noise and the seconds since the track's reading. Unset:
-  /// twice the noise (independent errors), no motion error.
-  std::function<Eigen::Matrix2d(const Eigen::Vector2d& range_bearing,
-                                const Eigen::Matrix2d& noise, double dt)>
-      track_noise;
 };
 
 using association::AssociationMethod;
@@ -195,12 +170,6 @@ struct ScanStatistics {
   std::size_t association_nodes = 0;  ///< JCBB nodes visited
   bool association_complete = true;   ///< false if JCBB hit its node cap
   double association_seconds = 0.0;   ///< thread CPU time of candidate selection + association
-  /// Track continuation: readings paired with their track's landmark, and readings
-  /// whose continuation was ambiguous (two tracks or two readings comparably close).
-  int continued = 0;
-  int continuation_ambiguous = 0;
-  /// Per reading, the serial number of the track it continued or started (-1 none).
-  std::vector<long> track_serials;
 };
 
 /// A landmark seen but not yet confirmed by observe_unknown.
@@ -246,10 +215,8 @@ class BasicRangeBearingSlam {
   /// Cost: O(map) cheap distance tests, then O(readings x nearby landmarks) small
   /// products, then the association (JCBB: see jcbb.hpp), then the updates.
   /// Landmark ids are allocated here (0, 1, ...); do not mix with observe_known ids.
-  /// `time` (s) is needed only by the track continuation (track_max_gap).
   ScanStatistics observe_unknown(const std::vector<Eigen::Vector2d>& readings,
-                                 AssociationMethod method = AssociationMethod::kJcbb,
-                                 double time = std::numeric_limits<double>::quiet_NaN());
+                                 AssociationMethod method = AssociationMethod::kJcbb);
 
   /// The tentative landmarks of observe_unknown, not yet in the map.
   const std::vector<TentativeLandmark>& tentative_landmarks() const { return tentatives_; }
@@ -310,24 +277,6 @@ class BasicRangeBearingSlam {
   };
   std::vector<Probation> probation_;
   std::unordered_map<LandmarkId, long> last_fused_scan_;
-  // Track continuation: the latest reading of each track, placed from the odometry-only
-  // pose (dead reckoning composed from the predictions' increments).
-  struct ReadingTrack {
-    LandmarkId landmark = -1;  ///< mapped or tentative id its readings went to; -1 none
-    long serial = 0;
-    Eigen::Vector2d position = Eigen::Vector2d::Zero();
-    double time = 0.0;
-  };
-  struct TrackContinuation {
-    std::vector<int> track_of;  ///< per reading, the track it continues (-1 none, -2 ambiguous)
-    std::vector<char> inside;   ///< reading i inside track k's gate: [i * tracks + k]
-  };
-  TrackContinuation continue_tracks(const std::vector<Eigen::Vector2d>& readings,
-                                    const std::vector<char>& usable, double time,
-                                    ScanStatistics& stats) const;
-  std::vector<ReadingTrack> tracks_;
-  long next_track_serial_ = 0;
-  Eigen::Vector3d odometry_pose_ = Eigen::Vector3d::Zero();
   LandmarkId next_id_ = 0;
   long scan_ = 0;
 
