@@ -29,9 +29,9 @@ struct MrclamOptions {
   bool withheld_not_tentative = false;
   int seldom_seen_exempt = 0;
   int fusion_gate_recent = 0;
-  double delayed_init_heading_sigma = 0.0;
+  double delayed_init_heading_sigma = 0.05;
   double delayed_init_max_seconds = 30.0;
-  bool replace_provisional = false;
+  bool replace_provisional = true;
   double replacement_correction = 0.2;
 };
 
@@ -340,14 +340,15 @@ void register_mrclam_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--delayed-init-heading-sigma", options->delayed_init_heading_sigma,
                   "Known association: landmarks first seen while the heading std exceeds this (rad) are "
-                  "held and placed once the heading is known again (0 = off)")
+                  "held (--no-replace-provisional) or placed provisionally (0 = off)")
       ->capture_default_str();
   cmd->add_option("--delayed-init-max-seconds", options->delayed_init_max_seconds,
                   "Known association: longest hold of a delayed landmark (s)")
       ->capture_default_str();
-  cmd->add_flag("--replace-provisional", options->replace_provisional,
+  cmd->add_flag("--replace-provisional,!--no-replace-provisional", options->replace_provisional,
                 "Known association, with --delayed-init-heading-sigma: place such landmarks at once and "
-                "place them again if the next loop closure turns the heading by more than the threshold");
+                "place them again if the next loop closure turns the heading by more than the threshold "
+                "(default on; --no-replace-provisional holds them instead)");
   cmd->add_option("--replacement-correction", options->replacement_correction,
                   "Known association, --replace-provisional: summed heading correction (rad) that triggers "
                   "the re-placement")

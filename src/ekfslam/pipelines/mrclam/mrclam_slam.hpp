@@ -70,14 +70,19 @@ struct MrclamSlamOptions {
   /// the filter once the heading std is back below the threshold (after a re-sighting
   /// of a mapped landmark), placed through the corrected current pose: the relative
   /// odometry over the hold is good, the absolute heading at the sighting was not.
-  double delayed_initialization_heading_sigma = 0.0;
+  /// 0.05 rad: at 4 m such a heading error misplaces a landmark by 0.2 m, the spacing
+  /// of Dataset6's landmark clusters.
+  double delayed_initialization_heading_sigma = 0.05;
   /// Instead of holding them, place such landmarks at once but provisionally: if the
   /// heading corrections after the next re-sighting of a mapped landmark sum to more
   /// than `provisional_replacement_correction`, they are removed and placed again from their latest readings
-  /// (carried by the odometry since) through the corrected pose.
-  bool replace_provisional_landmarks = false;
+  /// (carried by the odometry since) through the corrected pose. On by default; off
+  /// (with the threshold above) holds such landmarks instead.
+  bool replace_provisional_landmarks = true;
   /// Re-placement: the summed heading correction (rad) beyond which the provisional
-  /// landmarks are placed again (smaller rotations the EKF's update handles).
+  /// landmarks are placed again. Smaller rotations the EKF's update handles: a rotation
+  /// by d linearised moves a landmark at range r off by about r d^2 / 2, which at
+  /// 0.2 rad and 3.5 m (0.07 m) reaches one reading's range sigma there.
   double provisional_replacement_correction = 0.2;
   /// Delayed initialisation: a landmark held this long (s) enters the filter anyway.
   double delayed_initialization_max_seconds = 30.0;

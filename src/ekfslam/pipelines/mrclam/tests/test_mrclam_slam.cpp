@@ -6,22 +6,18 @@
 // the calibration never reads that robot.
 //
 // Targets (SE(2)-aligned ATE, evo's standard; the raw figure is checked loosely and
-// printed): ATE <= 0.25 m per robot and <= 0.20 m averaged, landmark RMSE <= 0.15 m.
-// Where a target is not reached the bound asserted is the measured figure plus a
-// margin, and the reason is given beside it:
-//  * robot 2 (ATE 0.26 m, landmarks 0.17 m): it maps its first six landmarks in 9 s,
-//    then sees nothing for 48 s while its odometry heading drifts by 0.6 rad (a
-//    collision at ~34 s: the log turns +0.08 rad while the robot turns -0.08 rad in
-//    2 s), about 4 sigma of the model fitted on the others. The second landmark
-//    cluster is mapped from that pose and the EKF never fully reconciles the two.
-//  * raw landmark RMSE (0.05-1.4 m): the map frame is the start pose plus the
-//    odometry up to the first sightings; robot 4 sees nothing for its first 9 s and
-//    drifts 0.17 rad in heading by then, robot 5 0.10 rad. No estimator can recover
-//    that rotation from the data, so landmarks are judged after the trajectory's SE(2)
-//    alignment (the raw figures are printed).
+// printed): ATE <= 0.25 m per robot and <= 0.20 m averaged, landmark RMSE <= 0.15 m,
+// all asserted as they stand. The raw landmark RMSE (0.05-1.4 m) is checked loosely:
+// the map frame is the start pose plus the odometry up to the first sightings; robot 4
+// sees nothing for its first 9 s and drifts 0.17 rad in heading by then, robot 5
+// 0.10 rad. No estimator can recover that rotation from the data, so landmarks are
+// judged after the trajectory's SE(2) alignment (the raw figures are printed).
+// Robot 2 needs the provisional landmarks (on by default, see their test): it maps
+// its first six landmarks in 9 s, then sees nothing for 48 s while its odometry
+// heading drifts by 0.6 rad, and the second cluster is mapped from that pose.
 //
-// Measured (this commit): SE2-aligned ATE 0.134 0.257 0.098 0.232 0.166 m (mean 0.177),
-// raw 0.18 0.78 0.12 0.56 0.51 m; landmarks (aligned) 0.148 0.165 0.093 0.105 0.137 m;
+// Measured (this commit): SE2-aligned ATE 0.134 0.243 0.107 0.247 0.166 m (mean 0.179),
+// raw 0.18 0.49 0.12 0.60 0.51 m; landmarks (aligned) 0.148 0.145 0.112 0.144 0.137 m;
 // localisation against the true map 0.10 0.15 0.10 0.20 0.08 m; dead reckoning
 // (aligned) 2.1 2.1 3.1 1.3 1.2 m.
 
@@ -118,9 +114,9 @@ const std::array<RobotFigures, kMrclamRobotCount>& shipped() {
   return figures;
 }
 
-// Bounds per robot (1..5); see the header for the two that miss the targets.
-constexpr std::array<double, 5> kAlignedAteBound = {0.25, 0.30, 0.25, 0.25, 0.25};
-constexpr std::array<double, 5> kLandmarkBound = {0.15, 0.20, 0.15, 0.15, 0.15};
+// Bounds per robot (1..5): the targets.
+constexpr std::array<double, 5> kAlignedAteBound = {0.25, 0.25, 0.25, 0.25, 0.25};
+constexpr std::array<double, 5> kLandmarkBound = {0.15, 0.15, 0.15, 0.15, 0.15};
 
 TEST(MrclamCalibration, LeaveOneOutNeverReadsTheEvaluatedRobot) {
   const MrclamDataset& dataset = dataset6();
@@ -207,37 +203,29 @@ TEST(MrclamSlam, KnownAssociationMeetsTheTargetsOnEveryRobot) {
   EXPECT_GT(mean_in_band, 0.5);
 }
 
-// Provisional landmarks (MrclamSlamOptions::replace_provisional_landmarks, off by
+// Provisional landmarks (MrclamSlamOptions::replace_provisional_landmarks, on by
 // default): landmarks first seen while the heading relative to the mapped landmarks is
 // uncertain beyond 0.05 rad are placed again from their latest readings (carried by the
 // odometry since) when the next loop closure turns the heading by more than 0.2 rad.
-// Measured (this commit): robot 2 aligned ATE 0.257 -> 0.243 m, landmarks 0.165 ->
-// 0.145 m (8 re-placed), within the targets; robots 1 and 5 unchanged (no such
-// closure); robots 3 and 4 re-place 7 each and lose a little (ATE 0.098 -> 0.107 and
-// 0.232 -> 0.247 m, landmarks 0.093 -> 0.112 and 0.105 -> 0.144 m) but stay within
-// the targets. The bounds are the targets; robot 2 must gain at least 0.01 m on both.
+// Measured (this commit), robot 2 without / with them: aligned ATE 0.257 -> 0.243 m,
+// landmarks 0.165 -> 0.145 m (8 re-placed): only with them is robot 2 within the
+// targets. Robots 1 and 5 have no such closure; robots 3 and 4 re-place 7 each and
+// lose a little (ATE 0.098 -> 0.107 and 0.232 -> 0.247 m) but stay within the targets
+// (asserted above). Robot 2 must gain at least 0.01 m on both figures.
 TEST(MrclamSlam, ProvisionalLandmarksBringRobot2WithinTheTargets) {
+  const RobotFigures& with = shipped()[1];
+  EXPECT_GT(with.delayed_initializations, 0);
+  EXPECT_EQ(shipped()[0].delayed_initializations, 0);  // no closure beyond 0.2 rad
   MrclamSlamOptions options;
-  options.delayed_initialization_heading_sigma = 0.05;
-  options.replace_provisional_landmarks = true;
-  options.provisional_replacement_correction = 0.2;
-  for (int robot = 2; robot <= 4; ++robot) {
-    SCOPED_TRACE("robot " + std::to_string(robot));
-    const RobotFigures f = evaluate(robot, {}, options, false);
-    std::printf("robot %d, provisional landmarks: ATE aligned %.3f raw %.3f m, landmarks aligned %.3f m, "
-                "re-placed %ld, NEES in band %.2f\n",
-                robot, f.slam.ate_aligned_rmse, f.slam.ate_rmse, f.slam.landmark_aligned_rmse,
-                f.delayed_initializations, f.slam.nees_fraction_in_band);
-    EXPECT_EQ(f.slam.landmarks, 15u);
-    EXPECT_GT(f.delayed_initializations, 0);
-    EXPECT_LE(f.slam.ate_aligned_rmse, 0.25);
-    EXPECT_LE(f.slam.landmark_aligned_rmse, 0.15);
-    if (robot == 2) {
-      const RobotFigures& plain = shipped()[1];
-      EXPECT_LT(f.slam.ate_aligned_rmse, plain.slam.ate_aligned_rmse - 0.01);
-      EXPECT_LT(f.slam.landmark_aligned_rmse, plain.slam.landmark_aligned_rmse - 0.01);
-    }
-  }
+  options.replace_provisional_landmarks = false;
+  options.delayed_initialization_heading_sigma = 0.0;
+  const RobotFigures without = evaluate(2, {}, options, false);
+  std::printf("robot 2 without provisional landmarks: ATE aligned %.3f raw %.3f m, landmarks aligned %.3f m\n",
+              without.slam.ate_aligned_rmse, without.slam.ate_rmse, without.slam.landmark_aligned_rmse);
+  EXPECT_EQ(without.delayed_initializations, 0);
+  EXPECT_GT(without.slam.ate_aligned_rmse, 0.25);  // what the option repairs
+  EXPECT_LT(with.slam.ate_aligned_rmse, without.slam.ate_aligned_rmse - 0.01);
+  EXPECT_LT(with.slam.landmark_aligned_rmse, without.slam.landmark_aligned_rmse - 0.01);
 }
 
 TEST(MrclamSlam, LocalisationWithTheTrueMapIsTheYardstick) {
@@ -267,7 +255,7 @@ TEST(MrclamSlam, DeadReckoningIsAtLeastFiveTimesWorse) {
 TEST(MrclamSlam, ModellingBeatsThePreviousModel) {
   // The previous pipeline's model: range bias linear in range only, no bearing bias,
   // no odometry latency or scale, constant odometry noise, white camera errors, plain
-  // EKF updates.
+  // EKF updates, no provisional landmarks.
   MrclamCalibrationOptions old_calibration;
   old_calibration.fit_range_bearing_coeff = false;
   old_calibration.fit_bearing_bias = false;
@@ -278,6 +266,8 @@ TEST(MrclamSlam, ModellingBeatsThePreviousModel) {
   old_options.correlation_window = 0.0;
   old_options.iterations = 1;
   old_options.robust_probability = 1.0;
+  old_options.delayed_initialization_heading_sigma = 0.0;
+  old_options.replace_provisional_landmarks = false;
   double old_mean = 0.0, new_mean = 0.0;
   for (int robot = 1; robot <= kMrclamRobotCount; ++robot) {
     old_mean += evaluate(robot, old_calibration, old_options, false).slam.ate_aligned_rmse / kMrclamRobotCount;
