@@ -75,6 +75,13 @@ if(EKFSLAM_BUILD_TESTS)
     list(APPEND EKFSLAM_TEST_DIRS ${test_dir})
   endforeach()
   list(REMOVE_DUPLICATES EKFSLAM_TEST_DIRS)
+  # Tests sharing a once-computed fixture (a static or SetUpTestSuite run over a data set)
+  # run as one ctest test, one process: gtest_discover_tests starts a process per test,
+  # which would recompute the fixture for each. Entries: module|ctest name|gtest filter.
+  set(EKFSLAM_SHARED_FIXTURE_TESTS
+    "pipelines_mrclam|MrclamShippedRun|MrclamSlam.*:MrclamCalibration.FittedModelIsPhysical"
+    "pipelines_swing|SwingSampleRun|SwingSampleRun.*"
+    "pipelines_range_bearing|Sim2dUnknownSparseWorld|Sim2dUnknown.SparseNoisy*:Sim2dUnknown.SequentialUpdates*")
   foreach(test_dir ${EKFSLAM_TEST_DIRS})
     get_filename_component(module_dir ${test_dir} DIRECTORY)
     file(RELATIVE_PATH module_path ${CMAKE_CURRENT_SOURCE_DIR}/src/ekfslam ${module_dir})
@@ -83,7 +90,25 @@ if(EKFSLAM_BUILD_TESTS)
     add_executable(test_${module} ${module_tests})
     target_link_libraries(test_${module} PRIVATE ekfslam GTest::gtest GTest::gtest_main
       ekfslam_warnings)
-    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60
+    set(shared_filters "")
+    foreach(group ${EKFSLAM_SHARED_FIXTURE_TESTS})
+      string(REPLACE "|" ";" fields "${group}")
+      list(GET fields 0 group_module)
+      if(group_module STREQUAL module)
+        list(GET fields 1 group_name)
+        list(GET fields 2 group_filter)
+        add_test(NAME ${group_name} COMMAND test_${module} --gtest_filter=${group_filter})
+        set_tests_properties(${group_name} PROPERTIES FAIL_REGULAR_EXPRESSION "Running 0 tests"
+          ENVIRONMENT "EKFSLAM_BINARY=$<TARGET_FILE:ekfslam_cli>")
+        list(APPEND shared_filters ${group_filter})
+      endif()
+    endforeach()
+    set(discover_filter "")
+    if(shared_filters)
+      list(JOIN shared_filters ":" excluded)
+      set(discover_filter TEST_FILTER "-${excluded}")
+    endif()
+    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 ${discover_filter}
       PROPERTIES ENVIRONMENT "EKFSLAM_BINARY=$<TARGET_FILE:ekfslam_cli>")
   endforeach()
 endif()
