@@ -77,11 +77,16 @@ if(EKFSLAM_BUILD_TESTS)
   list(REMOVE_DUPLICATES EKFSLAM_TEST_DIRS)
   # Tests sharing a once-computed fixture (a static or SetUpTestSuite run over a data set)
   # run as one ctest test, one process: gtest_discover_tests starts a process per test,
-  # which would recompute the fixture for each. Entries: module|ctest name|gtest filter.
+  # which would recompute the fixture for each. Entries: module|ctest name|gtest filter
+  # [|label]. Label "heavy": left out of the sanitizer pass of scripts/test.sh, which runs
+  # the "sanitizer_subset" entries instead (each heavy code path once); Release runs all
+  # but the subsets. (MrclamLeaveOneOut's calibration also runs in MrclamShippedRun.)
   set(EKFSLAM_SHARED_FIXTURE_TESTS
     "pipelines_mrclam|MrclamShippedRun|MrclamSlam.*:MrclamCalibration.FittedModelIsPhysical"
+    "pipelines_mrclam|MrclamLeaveOneOut|MrclamCalibration.LeaveOneOut*|heavy"
     "pipelines_swing|SwingSampleRun|SwingSampleRun.*"
-    "pipelines_range_bearing|Sim2dUnknownSparseWorld|Sim2dUnknown.SparseNoisy*:Sim2dUnknown.SequentialUpdates*")
+    "pipelines_range_bearing|Sim2dUnknownSparseWorld|Sim2dUnknown.SparseNoisy*:Sim2dUnknown.SequentialUpdates*|heavy"
+    "pipelines_range_bearing|Sim2dUnknownSparseWorldSubset|Sim2dUnknown.SequentialUpdates*|sanitizer_subset")
   foreach(test_dir ${EKFSLAM_TEST_DIRS})
     get_filename_component(module_dir ${test_dir} DIRECTORY)
     file(RELATIVE_PATH module_path ${CMAKE_CURRENT_SOURCE_DIR}/src/ekfslam ${module_dir})
@@ -100,6 +105,11 @@ if(EKFSLAM_BUILD_TESTS)
         add_test(NAME ${group_name} COMMAND test_${module} --gtest_filter=${group_filter})
         set_tests_properties(${group_name} PROPERTIES FAIL_REGULAR_EXPRESSION "Running 0 tests"
           ENVIRONMENT "EKFSLAM_BINARY=$<TARGET_FILE:ekfslam_cli>")
+        list(LENGTH fields field_count)
+        if(field_count GREATER 3)
+          list(GET fields 3 group_label)
+          set_tests_properties(${group_name} PROPERTIES LABELS ${group_label})
+        endif()
         list(APPEND shared_filters ${group_filter})
       endif()
     endforeach()
