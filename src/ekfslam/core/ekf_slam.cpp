@@ -121,11 +121,10 @@ void EkfSlam::rank_update(const MatrixXd& A, double sign) {
   eigen_assert(A.rows() == size_);
   constexpr Index kColumnLoopMaxState = 1200;
   const Index ld = cov_storage_.outerStride();
-  if (size_ > kColumnLoopMaxState) {
-    cov_storage_.topLeftCorner(size_, size_).selfadjointView<Eigen::Lower>().rankUpdate(A, sign);
-  } else if (A.cols() == 1) {
+  const bool column_loop = size_ <= kColumnLoopMaxState;
+  if (column_loop && A.cols() == 1) {
     lower_rank_update<1>(cov_storage_.data(), ld, size_, A.data(), A.outerStride(), sign);
-  } else if (A.cols() == 2) {
+  } else if (column_loop && A.cols() == 2) {
     lower_rank_update<2>(cov_storage_.data(), ld, size_, A.data(), A.outerStride(), sign);
   } else {
     cov_storage_.topLeftCorner(size_, size_).selfadjointView<Eigen::Lower>().rankUpdate(A, sign);
