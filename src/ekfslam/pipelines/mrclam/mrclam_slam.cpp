@@ -93,6 +93,7 @@ EventStart find_start(const MrclamEventStream& stream, const PlanarPoseInterpola
 // The id under which the camera's self-calibration (range scale error, bearing bias)
 // sits in the filter, as a 2-entry block beside the landmarks.
 constexpr LandmarkId kCameraCalibrationId = -1000;
+constexpr double kUnambiguousMargin = 4.6;  // Mahalanobis squared: likelihood ratio 10
 
 // What one reading depends on: the pose, a landmark (a state block, or a fixed map
 // point when landmark_offset < 0) and optionally the camera calibration block.
@@ -303,15 +304,24 @@ class KnownAssociationUpdater {
     if (slam.filter().has_landmark(kCameraCalibrationId)) return;
     const double own = slam.filter().mahalanobis_squared(slam.linearize(reading.landmark, reading.range_bearing));
     bool compatible = false, nearer = false;
+    double nearest_other = std::numeric_limits<double>::infinity();
     for (const LandmarkSlot& slot : slam.filter().landmarks()) {
       if (slot.id == reading.landmark) continue;
       const double d2 = slam.filter().mahalanobis_squared(slam.linearize(slot.id, reading.range_bearing));
       compatible = compatible || d2 <= gate_;
       nearer = nearer || d2 < own;
+      nearest_other = std::min(nearest_other, d2);
     }
     ++result.separability_readings;
     result.separability_other_compatible += compatible ? 1 : 0;
     result.separability_other_nearer += nearer ? 1 : 0;
+    // Abstaining on ambiguity, as scripts/mrclam_association_floor.py does against the
+    // survey: pair only when the runner-up is 4.6 (a likelihood ratio of 10) farther.
+    const double best = std::min(own, nearest_other), runner_up = std::max(own, nearest_other);
+    if (best <= gate_ && runner_up - best >= kUnambiguousMargin) {
+      ++result.separability_unambiguous;
+      result.separability_unambiguous_wrong += nearer ? 1 : 0;
+    }
   }
 
   // A new landmark from the inverse model, through the current calibration estimate;

@@ -159,6 +159,12 @@ struct MrclamSlamResult {
   long separability_readings = 0;
   long separability_other_compatible = 0;
   long separability_other_nearer = 0;
+  /// Of those, the readings whose runner-up is 4.6 farther (Mahalanobis squared, a
+  /// likelihood ratio of 10) than the nearest landmark inside the gate, and how many of
+  /// them the nearest is not the true landmark: what a test abstaining on ambiguous
+  /// readings would pair, and get wrong, on this map and pose.
+  long separability_unambiguous = 0;
+  long separability_unambiguous_wrong = 0;
   long readings = 0, updates = 0, rejected = 0, downweighted = 0, initialized = 0, removed = 0;
   long first_estimate_resets = 0;  ///< FEJ re-anchorings
   long delayed_initializations = 0;  ///< landmarks placed after a hold (delayed initialisation)

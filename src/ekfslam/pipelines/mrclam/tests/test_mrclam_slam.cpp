@@ -67,6 +67,7 @@ struct RobotFigures {
   // Known association: readings for which another landmark is nearer than the true one
   // on the run's own map and pose (MrclamSlamResult::separability_*).
   double other_landmark_nearer = 0.0;
+  double unambiguous_share = 0.0, unambiguous_wrong = 0.0;  // abstaining at likelihood ratio 10
 };
 
 RobotFigures evaluate(int robot, const MrclamCalibrationOptions& calibration, MrclamSlamOptions options,
@@ -83,6 +84,10 @@ RobotFigures evaluate(int robot, const MrclamCalibrationOptions& calibration, Mr
   if (result.separability_readings > 0) {
     figures.other_landmark_nearer = static_cast<double>(result.separability_other_nearer) /
                                     static_cast<double>(result.separability_readings);
+    figures.unambiguous_share = static_cast<double>(result.separability_unambiguous) /
+                                static_cast<double>(result.separability_readings);
+    figures.unambiguous_wrong = static_cast<double>(result.separability_unambiguous_wrong) /
+                                static_cast<double>(std::max(result.separability_unambiguous, 1L));
   }
   if (with_baselines) {
     figures.localization = mrclam_metrics(run_mrclam_localization(dataset, robot, options));
@@ -280,9 +285,11 @@ TEST(MrclamSlam, ModellingBeatsThePreviousModel) {
 // Unknown association (issue 3 target: <= 1 % wrong associations against the barcodes,
 // ATE within 20 % of the known run). Dataset6's landmarks stand in clusters of two or
 // three 0.15-0.2 m apart, about one range sigma at 4 m: even on the known run's own map
-// and pose another landmark is nearer (Mahalanobis) than the true one for 1.6-4.1 % of
-// the readings (asserted first), so a per-reading test cannot reach 1 %, and errors
-// compound once the map holds wrong pairings. Measured (this commit, robot 5): JCBB
+// and pose another landmark is nearer (Mahalanobis) than the true one for 2.0-4.1 % of
+// the readings (asserted first). A test that abstains when the runner-up is within a
+// likelihood ratio of 10 pairs 72-88 % of them with 0.23-0.66 % wrong on that map, so
+// the known run's map would be good enough for 1 %; without the barcodes the map is
+// built from the pairings, and errors compound once it holds wrong ones. Measured (this commit, robot 5): JCBB
 // 12.2 % wrong, aligned ATE 0.165 m against 0.166 m known (ratio 0.99, raw 0.68); NN
 // 22.9 %, ratio 1.16. The bounds are those figures plus a margin; docs/mrclam_slam.md
 // has all five robots (`ekfslam mrclam --table`).
@@ -292,6 +299,10 @@ TEST(MrclamSlam, LandmarkClustersAreBelowTheSensorsResolution) {
     SCOPED_TRACE("robot " + std::to_string(robot));
     EXPECT_GT(f.other_landmark_nearer, 0.01);
     EXPECT_LT(f.other_landmark_nearer, 0.06);
+    EXPECT_GT(f.unambiguous_share, 0.65);
+    EXPECT_LT(f.unambiguous_wrong, 0.01);
+    std::printf("robot %d: another landmark nearer %.2f %%; abstaining at ratio 10 pairs %.1f %% with %.2f %% wrong\n",
+                robot, 100.0 * f.other_landmark_nearer, 100.0 * f.unambiguous_share, 100.0 * f.unambiguous_wrong);
   }
 }
 
