@@ -28,6 +28,7 @@ struct MrclamOptions {
   double fusion_gate = 1.0;
   bool withheld_not_tentative = false;
   int seldom_seen_exempt = 0;
+  bool seed_surveyed_map = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
   double delayed_init_max_seconds = 30.0;
@@ -47,6 +48,7 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.fusion_gate_probability = options.fusion_gate;
   slam.withheld_to_tentative = !options.withheld_not_tentative;
   slam.seldom_seen_exempt_detections = options.seldom_seen_exempt;
+  slam.seed_surveyed_map = options.seed_surveyed_map;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
   slam.delayed_initialization_max_seconds = options.delayed_init_max_seconds;
@@ -338,6 +340,9 @@ void register_mrclam_command(CLI::App& app) {
                   "Unknown association: landmarks with this many detections are never removed as seldom "
                   "seen (0 = none)")
       ->capture_default_str();
+  cmd->add_flag("--seed-surveyed-map", options->seed_surveyed_map,
+                "Unknown association, diagnostic: start the map from the surveyed landmarks (separates the "
+                "association from the map building)");
   cmd->add_option("--delayed-init-heading-sigma", options->delayed_init_heading_sigma,
                   "Known association: landmarks first seen while the heading std exceeds this (rad) are "
                   "held (--no-replace-provisional) or placed provisionally (0 = off)")

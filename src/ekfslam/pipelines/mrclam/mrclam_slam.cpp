@@ -93,6 +93,7 @@ EventStart find_start(const MrclamEventStream& stream, const PlanarPoseInterpola
 // The id under which the camera's self-calibration (range scale error, bearing bias)
 // sits in the filter, as a 2-entry block beside the landmarks.
 constexpr LandmarkId kCameraCalibrationId = -1000;
+constexpr LandmarkId kSeededLandmarkIdOffset = 1000;  // seeded landmarks: 1000 + subject
 constexpr double kUnambiguousMargin = 4.6;  // Mahalanobis squared: likelihood ratio 10
 
 // What one reading depends on: the pose, a landmark (a state block, or a fixed map
@@ -555,6 +556,12 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   config.withheld_to_tentative = options.withheld_to_tentative;
   config.fusion_gate_recent_scans = options.fusion_gate_recent_scans;
   config.seldom_seen_exempt_detections = options.seldom_seen_exempt_detections;
+  if (options.seed_surveyed_map) {
+    // The seeded landmarks have no detection history: the removal tests would take
+    // every one not seen in its first scans for clutter.
+    config.probation_scans = 0;
+    config.detection_min_visible = 0;
+  }
   RecentReadings recent_readings(options.correlation_window);
   const bool correlated_unknown = !known_map && options.association != MrclamAssociation::kKnown &&
                                   options.correlation_window > 0.0;
@@ -571,6 +578,14 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   RangeBearingSlam slam(config, start.pose, Eigen::Vector3d(1e-3, 1e-3, 1e-3).cwiseAbs2().asDiagonal());
   KnownAssociationUpdater updater(options, known_map ? &dataset : nullptr);
   const bool known_association = known_map || options.association == MrclamAssociation::kKnown;
+  if (options.seed_surveyed_map && !known_association) {
+    for (const MrclamLandmark& landmark : dataset.landmarks) {
+      const Eigen::Vector2d sigma = landmark.std_dev.cwiseMax(0.01);
+      // y = z with z the survey: no dependence on the state.
+      slam.filter().add_landmark(kSeededLandmarkIdOffset + landmark.subject, landmark.position, std::vector<JacobianBlock>{},
+                                 Eigen::Matrix2d::Identity(), Eigen::Matrix2d(sigma.cwiseAbs2().asDiagonal()));
+    }
+  }
   if (known_association && options.estimate_camera_calibration) updater.add_camera_calibration(slam, noise);
 
   MrclamSlamResult result;

@@ -106,6 +106,10 @@ struct MrclamSlamOptions {
   /// Unknown association: landmarks with this many detections are exempt from the
   /// seldom-seen removal (0 = none).
   int seldom_seen_exempt_detections = 0;
+  /// Unknown association, diagnostic only: start the map from the surveyed landmarks
+  /// (their Vicon survey sigma as covariance, ids offset so none equals a barcode
+  /// subject), to separate the association from the map building it depends on.
+  bool seed_surveyed_map = false;
   /// The record keeps one pose per this many seconds (and one at every scan).
   double record_interval = 0.05;
   /// Called every ~5 % of the events with the fraction done (for progress output).

@@ -353,6 +353,30 @@ TEST(MrclamSlam, UnknownAssociationOnRobot5) {
   }
 }
 
+// Diagnostic: unknown association (JCBB) starting from the surveyed map (1 cm sigma).
+// Measured on robot 5: 5.7 % wrong, aligned ATE 0.078 m, against 12.2 % and 0.165 m
+// from an empty map. The true map halves the wrong pairings but stays far above 1 %:
+// against a rigid map the pose carries its whole localisation error (0.08-0.53 m
+// aligned over the five robots, `ekfslam mrclam --seed-surveyed-map`), comparable to the
+// 0.15-0.2 m cluster spacing, while on its own map a SLAM pose errs mostly together with
+// the landmarks (the abstaining test above: < 1 % on the known run's map).
+TEST(MrclamSlam, SurveyedMapSeedLeavesThePoseErrorAgainstARigidMap) {
+  constexpr int kRobot = 5;
+  MrclamSlamOptions options;
+  options.noise = shipped()[kRobot - 1].model;
+  options.association = MrclamAssociation::kJcbb;
+  options.seed_surveyed_map = true;
+  const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
+  const MrclamRunMetrics metrics = mrclam_metrics(result);
+  ASSERT_GT(result.associated_readings, 4000);
+  const double wrong = static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings);
+  std::printf("robot %d jcbb from the surveyed map: %.2f %% wrong of %ld, aligned ATE %.3f m, %ld duplicates\n", kRobot,
+              100.0 * wrong, result.associated_readings, metrics.ate_aligned_rmse, result.duplicate_landmarks);
+  EXPECT_LT(wrong, 0.08);
+  EXPECT_GT(wrong, 0.02);
+  EXPECT_LT(metrics.ate_aligned_rmse, 0.10);
+}
+
 // A tight fusion gate (chi-square 0.4, NIS 1.02) keeps most wrong pairings out
 // (robot 5 jcbb: 8.2 % wrong instead of 12.2 %, 83 % of the readings fused) but the
 // truncated innovations let the pose drift and readings of a drifted landmark found
