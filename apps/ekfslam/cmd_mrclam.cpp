@@ -29,6 +29,9 @@ struct MrclamOptions {
   bool withheld_not_tentative = false;
   int seldom_seen_exempt = 0;
   bool seed_surveyed_map = false;
+  int hypotheses = 1;
+  int hypothesis_branching = 3;
+  double new_landmark_cost = 9.21;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
   double delayed_init_max_seconds = 30.0;
@@ -49,6 +52,9 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.withheld_to_tentative = !options.withheld_not_tentative;
   slam.seldom_seen_exempt_detections = options.seldom_seen_exempt;
   slam.seed_surveyed_map = options.seed_surveyed_map;
+  slam.hypotheses = options.hypotheses;
+  slam.hypothesis_branching = options.hypothesis_branching;
+  slam.new_landmark_cost = options.new_landmark_cost;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
   slam.delayed_initialization_max_seconds = options.delayed_init_max_seconds;
@@ -339,6 +345,15 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_option("--seldom-seen-exempt", options->seldom_seen_exempt,
                   "Unknown association: landmarks with this many detections are never removed as seldom "
                   "seen (0 = none)")
+      ->capture_default_str();
+  cmd->add_option("--hypotheses", options->hypotheses,
+                  "Unknown association: beam width of the multiple-hypothesis association (1 = single filter)")
+      ->capture_default_str();
+  cmd->add_option("--hypothesis-branching", options->hypothesis_branching,
+                  "Unknown association: assignments each hypothesis proposes per scan")
+      ->capture_default_str();
+  cmd->add_option("--new-landmark-cost", options->new_landmark_cost,
+                  "Unknown association (--hypotheses): -2 log prior odds of a new landmark against a mapped one")
       ->capture_default_str();
   cmd->add_flag("--seed-surveyed-map", options->seed_surveyed_map,
                 "Unknown association, diagnostic: start the map from the surveyed landmarks (separates the "

@@ -215,7 +215,7 @@ class KnownAssociationUpdater {
         continue;
       } else {
         model.landmark_offset = slam.filter().landmark(reading.landmark).offset;
-        note_ambiguity(slam, reading, result);
+        if (options_.association == MrclamAssociation::kKnown) note_ambiguity(slam, reading, result);
         if (const auto it = provisional_.find(reading.landmark); it != provisional_.end()) {
           restart(it->second, reading, R, odometry_pose_);
         } else {
@@ -527,6 +527,119 @@ class RecentReadings {
   std::unordered_map<LandmarkId, std::deque<double>> times_;
 };
 
+// Multiple-hypothesis association (Cox & Leonard 1994; Reid's MHT as a beam): every
+// hypothesis is a whole filter with its own map, fed through the known path's updater
+// with the ids it assigned. Each scan, every hypothesis proposes its best one-to-one
+// assignments of the image's readings (to mapped landmarks inside the gate, or to a
+// new landmark); the `hypotheses` cheapest children over all parents survive. Cost:
+// -2 log likelihood, d2 + ln det S for a pairing and `new_cost` + ln det R for a new
+// landmark, so an unmapped neighbour absorbed by a mapped landmark is a branch that
+// survives until an image showing both (or the fit of later readings) decides.
+constexpr LandmarkId kNewLandmark = -2;
+
+struct Hypothesis {
+  RangeBearingSlam slam;
+  KnownAssociationUpdater updater;
+  std::optional<Eigen::Vector3d> pre_update_pose;
+  MrclamSlamResult counters;
+  std::map<LandmarkId, std::map<int, long>> subjects_of;  // every reading a landmark got
+  std::map<LandmarkId, std::map<int, long>> fused_of;     // those paired with it once mapped
+  LandmarkId next_id = 0;
+  double cost = 0.0;
+};
+
+struct Assignment {
+  double cost = 0.0;
+  std::vector<LandmarkId> ids;  // per reading: a mapped landmark or kNewLandmark
+};
+
+std::vector<Assignment> best_assignments(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
+                                         double gate, double new_cost, std::size_t keep) {
+  struct Candidate {
+    LandmarkId id;
+    double cost;
+  };
+  std::vector<std::vector<Candidate>> candidates(z.size());
+  for (std::size_t k = 0; k < z.size(); ++k) {
+    for (const LandmarkSlot& slot : slam.filter().landmarks()) {
+      if (slot.id == kCameraCalibrationId) continue;
+      const LinearizedObservation obs = slam.linearize(slot.id, z[k]);
+      const Eigen::Matrix2d S = slam.filter().innovation_covariance(obs);
+      const Eigen::LDLT<Eigen::Matrix2d> ldlt(S);
+      const double d2 = obs.innovation.dot(ldlt.solve(obs.innovation));
+      if (d2 <= gate) candidates[k].push_back({slot.id, d2 + std::log(S.determinant())});
+    }
+    // The few most likely landmarks only: the search is exponential in the readings.
+    constexpr std::size_t kCandidatesPerReading = 3;
+    if (candidates[k].size() > kCandidatesPerReading) {
+      std::partial_sort(candidates[k].begin(), candidates[k].begin() + kCandidatesPerReading, candidates[k].end(),
+                        [](const Candidate& a, const Candidate& b) { return a.cost < b.cost; });
+      candidates[k].resize(kCandidatesPerReading);
+    }
+    candidates[k].push_back({kNewLandmark, new_cost + std::log(slam.config().measurement_noise(z[k]).determinant())});
+  }
+  std::vector<Assignment> found;
+  Assignment partial;
+  const auto search = [&](const auto& self, std::size_t k) -> void {
+    if (k == z.size()) {
+      found.push_back(partial);
+      return;
+    }
+    for (const Candidate& c : candidates[k]) {
+      if (c.id != kNewLandmark && std::find(partial.ids.begin(), partial.ids.end(), c.id) != partial.ids.end()) continue;
+      partial.ids.push_back(c.id);
+      partial.cost += c.cost;
+      self(self, k + 1);
+      partial.cost -= c.cost;
+      partial.ids.pop_back();
+    }
+  };
+  search(search, 0);
+  const std::size_t n = std::min(keep, found.size());
+  std::partial_sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n), found.end(),
+                    [](const Assignment& a, const Assignment& b) { return a.cost < b.cost; });
+  found.resize(n);
+  return found;
+}
+
+// One scan for every hypothesis; the survivors come back sorted, cheapest first.
+void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, double time,
+                     const std::vector<Eigen::Vector2d>& z, const std::vector<int>& subjects,
+                     const MrclamSlamOptions& options, double gate) {
+  struct Child {
+    double cost;
+    std::size_t parent;
+    std::vector<LandmarkId> ids;
+  };
+  std::vector<Child> children;
+  for (std::size_t p = 0; p < hypotheses.size(); ++p) {
+    for (Assignment& a : best_assignments(hypotheses[p]->slam, z, gate, options.new_landmark_cost,
+                                          static_cast<std::size_t>(options.hypothesis_branching))) {
+      children.push_back({hypotheses[p]->cost + a.cost, p, std::move(a.ids)});
+    }
+  }
+  const std::size_t n = std::min(children.size(), static_cast<std::size_t>(options.hypotheses));
+  std::partial_sort(children.begin(), children.begin() + static_cast<std::ptrdiff_t>(n), children.end(),
+                    [](const Child& a, const Child& b) { return a.cost < b.cost; });
+  std::vector<std::unique_ptr<Hypothesis>> next;
+  next.reserve(n);
+  for (std::size_t c = 0; c < n; ++c) {
+    auto h = std::make_unique<Hypothesis>(*hypotheses[children[c].parent]);
+    std::vector<RangeBearingReading> paired;
+    for (std::size_t k = 0; k < z.size(); ++k) {
+      const bool is_new = children[c].ids[k] == kNewLandmark;
+      const LandmarkId id = is_new ? h->next_id++ : children[c].ids[k];
+      paired.push_back({id, z[k]});
+      ++h->subjects_of[id][subjects[k]];
+      if (!is_new) ++h->fused_of[id][subjects[k]];
+    }
+    h->updater.observe(h->slam, time, paired, h->counters, h->pre_update_pose);
+    h->cost = children[c].cost;
+    next.push_back(std::move(h));
+  }
+  hypotheses = std::move(next);
+}
+
 MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOptions& options, bool known_map) {
   const MrclamNoiseModel& noise = options.noise;
   const MrclamEventStream stream = shifted_stream(dataset, robot, noise.odometry_latency);
@@ -587,6 +700,10 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     }
   }
   if (known_association && options.estimate_camera_calibration) updater.add_camera_calibration(slam, noise);
+  const bool multi = !known_association && options.hypotheses > 1;
+  const double association_gate = chi_square_quantile(options.gate_probability, 2.0);
+  std::vector<std::unique_ptr<Hypothesis>> hypotheses;
+  if (multi) hypotheses.push_back(std::make_unique<Hypothesis>(Hypothesis{slam, updater, {}, {}, {}, {}, 0, 0.0}));
 
   MrclamSlamResult result;
   result.robot = robot;
@@ -611,8 +728,15 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   for (std::size_t i = start.first_event; i < total; ++i) {
     const MrclamEvent& event = stream.events[i];
     const auto t0 = Clock::now();
-    predict(slam, velocity, event.time - last_time, noise, pre_update_pose);
-    if (known_association) updater.advance_odometry(velocity, event.time - last_time, noise);
+    if (multi) {
+      for (auto& h : hypotheses) {
+        predict(h->slam, velocity, event.time - last_time, noise, h->pre_update_pose);
+        h->updater.advance_odometry(velocity, event.time - last_time, noise);
+      }
+    } else {
+      predict(slam, velocity, event.time - last_time, noise, pre_update_pose);
+      if (known_association) updater.advance_odometry(velocity, event.time - last_time, noise);
+    }
     last_time = event.time;
     bool scan = false;
     if (event.kind == MrclamEvent::Kind::kOdometry) {
@@ -635,6 +759,8 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
       result.readings += static_cast<long>(known.size());
       if (known_association) {
         updater.observe(slam, event.time, known, result, pre_update_pose);
+      } else if (multi) {
+        if (!unknown.empty()) step_hypotheses(hypotheses, event.time, unknown, unknown_subjects, options, association_gate);
       } else {
         if (correlated_unknown) recent_readings.advance(event.time);
         const ScanStatistics stats =
@@ -690,15 +816,16 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     if (scan || event.time - last_record >= options.record_interval) {
       last_record = event.time;
       result.times.push_back(event.time);
-      result.poses.push_back(slam.pose());
-      result.covariances.push_back(slam.pose_covariance());
+      const RangeBearingSlam& current = multi ? hypotheses.front()->slam : slam;
+      result.poses.push_back(current.pose());
+      result.covariances.push_back(current.pose_covariance());
       if (const auto true_pose = truth.at(event.time)) {
-        Eigen::Vector3d error = slam.pose() - *true_pose;
+        Eigen::Vector3d error = current.pose() - *true_pose;
         error.z() = wrap_angle(error.z());
         result.truth_times.push_back(event.time);
         result.truth_poses.push_back(*true_pose);
-        result.estimates_at_truth.push_back(slam.pose());
-        result.nees.push_back(eval::normalized_error_squared(error, slam.pose_covariance()));
+        result.estimates_at_truth.push_back(current.pose());
+        result.nees.push_back(eval::normalized_error_squared(error, current.pose_covariance()));
       }
     }
     if (options.progress && i >= next_progress) {
@@ -715,6 +842,20 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     return result;
   }
 
+  if (multi) {
+    // The cheapest hypothesis is the result: its map, labels and counters.
+    const Hypothesis& best = *hypotheses.front();
+    subjects_of = best.subjects_of;
+    for (const auto& [id, histogram] : best.fused_of) {
+      for (const auto& [subject, count] : histogram) assigned_readings.insert(assigned_readings.end(), static_cast<std::size_t>(count), {id, subject});
+    }
+    result.updates = best.counters.updates;
+    result.rejected = best.counters.rejected;
+    result.initialized = best.counters.initialized;
+    result.downweighted = best.counters.downweighted;
+    result.first_estimate_resets = best.counters.first_estimate_resets;
+  }
+  const RangeBearingSlam& final_slam = multi ? hypotheses.front()->slam : slam;
   std::map<LandmarkId, int> majority;
   for (const auto& [id, histogram] : subjects_of) {
     long best = -1;
@@ -736,11 +877,11 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     ++result.associated_readings;
     if (majority[id] != subject) ++result.wrong_associations;
   }
-  if (slam.filter().has_landmark(kCameraCalibrationId)) {
-    result.camera_calibration = slam.filter().landmark_mean(kCameraCalibrationId);
+  if (final_slam.filter().has_landmark(kCameraCalibrationId)) {
+    result.camera_calibration = final_slam.filter().landmark_mean(kCameraCalibrationId);
   }
   std::map<int, int> mapped_per_subject;
-  for (const auto& slot : slam.filter().landmarks()) {
+  for (const auto& slot : final_slam.filter().landmarks()) {
     if (slot.id == kCameraCalibrationId) continue;
     if (!known_association && majority.contains(slot.id) && ++mapped_per_subject[majority[slot.id]] > 1) {
       ++result.duplicate_landmarks;
@@ -750,8 +891,8 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     estimate.subject = known_association        ? static_cast<int>(slot.id)
                        : majority.contains(slot.id) ? majority[slot.id]
                                                     : -1;
-    estimate.mean = slam.filter().landmark_mean(slot.id);
-    estimate.covariance = slam.filter().landmark_covariance(slot.id);
+    estimate.mean = final_slam.filter().landmark_mean(slot.id);
+    estimate.covariance = final_slam.filter().landmark_covariance(slot.id);
     if (const MrclamLandmark* landmark = dataset.landmark(estimate.subject)) {
       estimate.has_truth = true;
       estimate.truth = landmark->position;

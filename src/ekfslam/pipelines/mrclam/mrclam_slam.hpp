@@ -110,6 +110,13 @@ struct MrclamSlamOptions {
   /// (their Vicon survey sigma as covariance, ids offset so none equals a barcode
   /// subject), to separate the association from the map building it depends on.
   bool seed_surveyed_map = false;
+  /// Unknown association by multiple hypotheses (> 1: the beam width; 1 = the single
+  /// filter of observe_unknown): each hypothesis a whole filter fed through the known
+  /// path's updater; every scan each proposes `hypothesis_branching` assignments.
+  int hypotheses = 1;
+  int hypothesis_branching = 3;
+  /// -2 log of a new landmark's prior odds against a mapped one, added to ln det R.
+  double new_landmark_cost = 9.21;
   /// The record keeps one pose per this many seconds (and one at every scan).
   double record_interval = 0.05;
   /// Called every ~5 % of the events with the fraction done (for progress output).
