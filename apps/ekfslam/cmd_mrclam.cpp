@@ -1,5 +1,6 @@
 // `ekfslam mrclam`: EKF-SLAM on one robot of UTIAS MRCLAM, against Vicon ground truth.
 
+#include <cmath>
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -29,9 +30,10 @@ struct MrclamOptions {
   bool withheld_not_tentative = false;
   int seldom_seen_exempt = 0;
   bool seed_surveyed_map = false;
-  int hypotheses = 1;
+  int hypotheses = 50;
   int hypothesis_branching = 3;
-  double new_landmark_cost = 9.21;
+  double new_landmark_cost = 30.0;
+  bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
   double delayed_init_max_seconds = 30.0;
@@ -55,6 +57,7 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.hypotheses = options.hypotheses;
   slam.hypothesis_branching = options.hypothesis_branching;
   slam.new_landmark_cost = options.new_landmark_cost;
+  slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
   slam.delayed_initialization_max_seconds = options.delayed_init_max_seconds;
@@ -69,6 +72,8 @@ void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& 
   entry["running_wrong_barcode_unmapped"] = result.running_wrong_barcode_unmapped;
   entry["median_nis_running_right"] = result.median_nis_running_right;
   entry["median_nis_running_wrong"] = result.median_nis_running_wrong;
+  if (!std::isnan(result.best_hypothesis_cost)) entry["best_hypothesis_cost"] = result.best_hypothesis_cost;
+  if (!std::isnan(result.barcode_hypothesis_cost)) entry["barcode_hypothesis_cost"] = result.barcode_hypothesis_cost;
 }
 
 
@@ -355,6 +360,9 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_option("--new-landmark-cost", options->new_landmark_cost,
                   "Unknown association (--hypotheses): -2 log prior odds of a new landmark against a mapped one")
       ->capture_default_str();
+  cmd->add_flag("--score-barcode-hypothesis", options->score_barcode_hypothesis,
+                "Unknown association (--hypotheses), diagnostic: also score the hypothesis that follows the "
+                "barcodes (summary.json: barcode_hypothesis_cost against best_hypothesis_cost)");
   cmd->add_flag("--seed-surveyed-map", options->seed_surveyed_map,
                 "Unknown association, diagnostic: start the map from the surveyed landmarks (separates the "
                 "association from the map building)");

@@ -13,6 +13,7 @@
 
 #include "ekfslam/association/assignment.hpp"
 #include "ekfslam/association/associate.hpp"
+#include "ekfslam/association/k_best.hpp"
 #include "ekfslam/core/chi_square.hpp"
 #include "ekfslam/models/range_bearing_2d.hpp"
 
@@ -550,3 +551,55 @@ TEST(Jcbb, NodeCapStopsACrowdedSearchAndFallsBackToTheFirstDescent) {
 
 }  // namespace
 }  // namespace ekfslam::association
+
+namespace ekfslam {
+namespace {
+
+// k_best_associations against brute force on a hand-built table: three readings, two
+// of them competing for landmark 7, every alternative's cost written out.
+TEST(KBestAssociations, CheapestFirstOneToOneAndCapped) {
+  using association::Candidate;
+  association::CompatibilityTable table;
+  const auto candidate = [](LandmarkId id, double d2, double variance) {
+    Candidate c;
+    c.landmark = id;
+    c.distance_squared = d2;
+    c.S = Eigen::Matrix2d::Identity() * variance;
+    return c;
+  };
+  table.candidates = {{candidate(7, 1.0, 1.0), candidate(8, 2.0, 1.0)},
+                      {candidate(7, 0.5, 1.0)},
+                      {candidate(9, 40.0, std::exp(1.0))}};  // beyond the cap; ln det S = 2
+  const std::vector<double> no_landmark = {10.0, 10.0, 30.0};
+  const double cap = 13.8;
+  const auto best = association::k_best_associations(table, no_landmark, cap, 100);
+  // Readings 0 and 1: 3 x 2 choices minus the one giving landmark 7 to both; reading 2: 2.
+  ASSERT_EQ(best.size(), 10U);
+  for (std::size_t i = 1; i < best.size(); ++i) EXPECT_LE(best[i - 1].cost, best[i].cost);
+  // Cheapest: reading 0 -> 8 (2), reading 1 -> 7 (0.5), reading 2 -> 9 at the cap (13.8 + 2).
+  EXPECT_EQ(best[0].association.landmark_of_reading, (std::vector<LandmarkId>{8, 7, 9}));
+  EXPECT_NEAR(best[0].cost, 2.0 + 0.5 + cap + 2.0, 1e-12);
+  EXPECT_EQ(best[0].association.pairings, 3);
+  // Next: reading 0 new (10), reading 1 -> 7 (0.5), then 7 / new (11), 8 / new (12).
+  EXPECT_EQ(best[1].association.landmark_of_reading, (std::vector<LandmarkId>{association::kNoLandmark, 7, 9}));
+  EXPECT_NEAR(best[1].cost, 10.0 + 0.5 + cap + 2.0, 1e-12);
+  EXPECT_EQ(best[2].association.landmark_of_reading, (std::vector<LandmarkId>{7, association::kNoLandmark, 9}));
+  for (const auto& a : best) {
+    const auto& ids = a.association.landmark_of_reading;
+    EXPECT_FALSE(ids[0] == 7 && ids[1] == 7);
+  }
+  // The filter admits only associations leaving reading 2 unpaired; keep caps the count.
+  const auto filtered = association::k_best_associations(
+      table, no_landmark, cap, 2,
+      [](const association::Association& a) { return a.landmark_of_reading[2] == association::kNoLandmark; });
+  ASSERT_EQ(filtered.size(), 2U);
+  EXPECT_EQ(filtered[0].association.landmark_of_reading,
+            (std::vector<LandmarkId>{8, 7, association::kNoLandmark}));
+  EXPECT_NEAR(filtered[0].cost, 2.0 + 0.5 + 30.0, 1e-12);
+  // Bad input.
+  EXPECT_THROW(association::k_best_associations(table, {1.0}, cap, 1), std::invalid_argument);
+  EXPECT_THROW(association::k_best_associations(table, no_landmark, cap, 1, {}, 5), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace ekfslam

@@ -7,12 +7,14 @@
 #include <deque>
 #include <cmath>
 #include <iterator>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 #include <unordered_map>
 
 #include <Eigen/Cholesky>
 
+#include "ekfslam/association/k_best.hpp"
 #include "ekfslam/core/angles.hpp"
 #include "ekfslam/core/chi_square.hpp"
 #include "ekfslam/eval/alignment.hpp"
@@ -529,13 +531,15 @@ class RecentReadings {
 
 // Multiple-hypothesis association (Cox & Leonard 1994; Reid's MHT as a beam): every
 // hypothesis is a whole filter with its own map, fed through the known path's updater
-// with the ids it assigned. Each scan, every hypothesis proposes its best one-to-one
-// assignments of the image's readings (to mapped landmarks inside the gate, or to a
-// new landmark); the `hypotheses` cheapest children over all parents survive. Cost:
-// -2 log likelihood, d2 + ln det S for a pairing and `new_cost` + ln det R for a new
-// landmark, so an unmapped neighbour absorbed by a mapped landmark is a branch that
-// survives until an image showing both (or the fit of later readings) decides.
-constexpr LandmarkId kNewLandmark = -2;
+// with the ids it assigned, so it keeps the known path's consistency (first-estimate
+// Jacobians, provisional placements, correlated-error weighting). Each scan, every
+// hypothesis proposes its cheapest one-to-one assignments of the image's readings
+// (association::k_best_associations: to mapped landmarks, or to a new landmark at the
+// prior cost `new_landmark_cost` + ln det R); the `hypotheses` cheapest children over
+// all parents survive. An unmapped neighbour absorbed by a mapped landmark is then a
+// branch that lives on until an image showing both, or the fit of later readings,
+// decides. With JCBB the proposals must also pass the joint compatibility test.
+constexpr LandmarkId kNewLandmarkBase = 0;  // new landmarks get ids 0, 1, 2, ... per hypothesis
 
 struct Hypothesis {
   RangeBearingSlam slam;
@@ -544,68 +548,68 @@ struct Hypothesis {
   MrclamSlamResult counters;
   std::map<LandmarkId, std::map<int, long>> subjects_of;  // every reading a landmark got
   std::map<LandmarkId, std::map<int, long>> fused_of;     // those paired with it once mapped
-  LandmarkId next_id = 0;
+  std::map<int, LandmarkId> landmark_of_subject;          // barcode-following hypothesis only
+  LandmarkId next_id = kNewLandmarkBase;
   double cost = 0.0;
 };
 
-struct Assignment {
-  double cost = 0.0;
-  std::vector<LandmarkId> ids;  // per reading: a mapped landmark or kNewLandmark
+struct HypothesisSearch {
+  double search_gate;    // candidates: d^2 up to here (chi-square 2 dof)
+  double distance_cap;   // a pairing's d^2 counts at most this much
+  double new_landmark_cost;
+  int branching;
+  int beam;
+  bool joint;            // JCBB: proposals must be jointly compatible
+  double joint_probability;
 };
 
-std::vector<Assignment> best_assignments(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
-                                         double gate, double new_cost, std::size_t keep) {
-  struct Candidate {
-    LandmarkId id;
-    double cost;
-  };
-  std::vector<std::vector<Candidate>> candidates(z.size());
-  for (std::size_t k = 0; k < z.size(); ++k) {
-    for (const LandmarkSlot& slot : slam.filter().landmarks()) {
-      if (slot.id == kCameraCalibrationId) continue;
-      const LinearizedObservation obs = slam.linearize(slot.id, z[k]);
-      const Eigen::Matrix2d S = slam.filter().innovation_covariance(obs);
-      const Eigen::LDLT<Eigen::Matrix2d> ldlt(S);
-      const double d2 = obs.innovation.dot(ldlt.solve(obs.innovation));
-      if (d2 <= gate) candidates[k].push_back({slot.id, d2 + std::log(S.determinant())});
-    }
-    // The few most likely landmarks only: the search is exponential in the readings.
-    constexpr std::size_t kCandidatesPerReading = 3;
-    if (candidates[k].size() > kCandidatesPerReading) {
-      std::partial_sort(candidates[k].begin(), candidates[k].begin() + kCandidatesPerReading, candidates[k].end(),
-                        [](const Candidate& a, const Candidate& b) { return a.cost < b.cost; });
-      candidates[k].resize(kCandidatesPerReading);
-    }
-    candidates[k].push_back({kNewLandmark, new_cost + std::log(slam.config().measurement_noise(z[k]).determinant())});
+association::CompatibilityTable hypothesis_table(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
+                                                 const HypothesisSearch& search) {
+  std::vector<LandmarkId> landmarks;
+  for (const LandmarkSlot& slot : slam.filter().landmarks()) {
+    if (slot.id != kCameraCalibrationId) landmarks.push_back(slot.id);
   }
-  std::vector<Assignment> found;
-  Assignment partial;
-  const auto search = [&](const auto& self, std::size_t k) -> void {
-    if (k == z.size()) {
-      found.push_back(partial);
-      return;
-    }
-    for (const Candidate& c : candidates[k]) {
-      if (c.id != kNewLandmark && std::find(partial.ids.begin(), partial.ids.end(), c.id) != partial.ids.end()) continue;
-      partial.ids.push_back(c.id);
-      partial.cost += c.cost;
-      self(self, k + 1);
-      partial.cost -= c.cost;
-      partial.ids.pop_back();
-    }
-  };
-  search(search, 0);
-  const std::size_t n = std::min(keep, found.size());
-  std::partial_sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n), found.end(),
-                    [](const Assignment& a, const Assignment& b) { return a.cost < b.cost; });
-  found.resize(n);
-  return found;
+  association::CompatibilityOptions options;
+  options.gate_probability = chi_square_cdf(search.search_gate, 2.0);
+  // The few most likely landmarks only: the enumeration is exponential in the readings.
+  options.max_candidates_per_reading = 3;
+  return association::individual_compatibility(
+      slam.filter(), z.size(), landmarks,
+      [&](std::size_t k, LandmarkId id) -> std::optional<LinearizedObservation> { return slam.linearize(id, z[k]); },
+      options);
+}
+
+std::vector<double> new_landmark_costs(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
+                                       const HypothesisSearch& search) {
+  std::vector<double> cost;
+  for (const auto& reading : z) {
+    cost.push_back(search.new_landmark_cost + std::log(slam.config().measurement_noise(reading).determinant()));
+  }
+  return cost;
+}
+
+// Applies one assignment to a copy of the parent (ids: mapped landmark, or < 0 for new).
+std::unique_ptr<Hypothesis> apply_assignment(const Hypothesis& parent, double cost, double time,
+                                             const std::vector<Eigen::Vector2d>& z, const std::vector<int>& subjects,
+                                             const std::vector<LandmarkId>& ids) {
+  auto h = std::make_unique<Hypothesis>(parent);
+  std::vector<RangeBearingReading> paired;
+  for (std::size_t k = 0; k < z.size(); ++k) {
+    const bool is_new = ids[k] == association::kNoLandmark;
+    const LandmarkId id = is_new ? h->next_id++ : ids[k];
+    paired.push_back({id, z[k]});
+    ++h->subjects_of[id][subjects[k]];
+    if (!is_new) ++h->fused_of[id][subjects[k]];
+  }
+  h->updater.observe(h->slam, time, paired, h->counters, h->pre_update_pose);
+  h->cost = cost;
+  return h;
 }
 
 // One scan for every hypothesis; the survivors come back sorted, cheapest first.
 void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, double time,
                      const std::vector<Eigen::Vector2d>& z, const std::vector<int>& subjects,
-                     const MrclamSlamOptions& options, double gate) {
+                     const HypothesisSearch& search) {
   struct Child {
     double cost;
     std::size_t parent;
@@ -613,31 +617,74 @@ void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, doubl
   };
   std::vector<Child> children;
   for (std::size_t p = 0; p < hypotheses.size(); ++p) {
-    for (Assignment& a : best_assignments(hypotheses[p]->slam, z, gate, options.new_landmark_cost,
-                                          static_cast<std::size_t>(options.hypothesis_branching))) {
-      children.push_back({hypotheses[p]->cost + a.cost, p, std::move(a.ids)});
+    const RangeBearingSlam& slam = hypotheses[p]->slam;
+    const association::CompatibilityTable table = hypothesis_table(slam, z, search);
+    std::function<bool(const association::Association&)> accept;
+    if (search.joint) {
+      // The joint test over the pairings inside the fusion gate (those beyond it are
+      // readings the updater will reject).
+      accept = [&](const association::Association& a) {
+        association::Association inside = a;
+        for (std::size_t k = 0; k < z.size(); ++k) {
+          if (inside.candidate_of_reading[k] >= 0 && inside.chosen(table, k).distance_squared > search.distance_cap) {
+            inside.landmark_of_reading[k] = association::kNoLandmark;
+            inside.candidate_of_reading[k] = -1;
+            --inside.pairings;
+          }
+        }
+        return inside.pairings < 2 || association::jointly_compatible(slam.filter(), table, inside, search.joint_probability);
+      };
+    }
+    for (auto& a : association::k_best_associations(table, new_landmark_costs(slam, z, search), search.distance_cap,
+                                                     static_cast<std::size_t>(search.branching), accept)) {
+      children.push_back({hypotheses[p]->cost + a.cost, p, std::move(a.association.landmark_of_reading)});
     }
   }
-  const std::size_t n = std::min(children.size(), static_cast<std::size_t>(options.hypotheses));
+  const std::size_t n = std::min(children.size(), static_cast<std::size_t>(search.beam));
   std::partial_sort(children.begin(), children.begin() + static_cast<std::ptrdiff_t>(n), children.end(),
                     [](const Child& a, const Child& b) { return a.cost < b.cost; });
   std::vector<std::unique_ptr<Hypothesis>> next;
   next.reserve(n);
   for (std::size_t c = 0; c < n; ++c) {
-    auto h = std::make_unique<Hypothesis>(*hypotheses[children[c].parent]);
-    std::vector<RangeBearingReading> paired;
-    for (std::size_t k = 0; k < z.size(); ++k) {
-      const bool is_new = children[c].ids[k] == kNewLandmark;
-      const LandmarkId id = is_new ? h->next_id++ : children[c].ids[k];
-      paired.push_back({id, z[k]});
-      ++h->subjects_of[id][subjects[k]];
-      if (!is_new) ++h->fused_of[id][subjects[k]];
-    }
-    h->updater.observe(h->slam, time, paired, h->counters, h->pre_update_pose);
-    h->cost = children[c].cost;
-    next.push_back(std::move(h));
+    next.push_back(apply_assignment(*hypotheses[children[c].parent], children[c].cost, time, z, subjects,
+                                    children[c].ids));
   }
   hypotheses = std::move(next);
+}
+
+// The hypothesis that follows the barcodes, scored by the same likelihood: if it is
+// cheaper than the beam's best, the search lost it; if dearer, the model prefers a
+// wrong map (MrclamSlamResult::barcode_hypothesis_cost).
+void step_barcode_hypothesis(std::unique_ptr<Hypothesis>& h, double time, const std::vector<Eigen::Vector2d>& z,
+                             const std::vector<int>& subjects, const HypothesisSearch& search) {
+  const association::CompatibilityTable table = hypothesis_table(h->slam, z, search);
+  const std::vector<double> new_cost = new_landmark_costs(h->slam, z, search);
+  std::vector<LandmarkId> ids;
+  double cost = h->cost;
+  for (std::size_t k = 0; k < z.size(); ++k) {
+    const auto it = h->landmark_of_subject.find(subjects[k]);
+    if (it != h->landmark_of_subject.end() && !h->slam.filter().has_landmark(it->second)) {
+      ids.push_back(it->second);  // held by the updater: placed when it is fused
+      cost += new_cost[k];
+      continue;
+    }
+    if (it == h->landmark_of_subject.end()) {
+      h->landmark_of_subject[subjects[k]] = h->next_id + static_cast<LandmarkId>(
+          std::count(ids.begin(), ids.end(), association::kNoLandmark));
+      ids.push_back(association::kNoLandmark);
+      cost += new_cost[k];
+      continue;
+    }
+    ids.push_back(it->second);
+    const auto& candidates = table.candidates[k];
+    const auto c = std::find_if(candidates.begin(), candidates.end(),
+                                [&](const association::Candidate& x) { return x.landmark == it->second; });
+    // Not among the few nearest: it costs at least the cap.
+    const LinearizedObservation obs = h->slam.linearize(it->second, z[k]);
+    const double log_det = std::log(h->slam.filter().innovation_covariance(obs).determinant());
+    cost += (c != candidates.end() ? std::min(c->distance_squared, search.distance_cap) : search.distance_cap) + log_det;
+  }
+  h = apply_assignment(*h, cost, time, z, subjects, ids);
 }
 
 MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOptions& options, bool known_map) {
@@ -701,9 +748,30 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   }
   if (known_association && options.estimate_camera_calibration) updater.add_camera_calibration(slam, noise);
   const bool multi = !known_association && options.hypotheses > 1;
-  const double association_gate = chi_square_quantile(options.gate_probability, 2.0);
+  if (multi && (options.ambiguity_likelihood_ratio != 0.0 || std::isfinite(options.max_initialization_range) ||
+                options.fusion_gate_probability < 1.0 || !options.withheld_to_tentative ||
+                options.fusion_gate_recent_scans != 0 || options.seldom_seen_exempt_detections != 0 ||
+                options.seed_surveyed_map)) {
+    throw std::invalid_argument(
+        "MRCLAM: the ambiguity ratio, initialisation range, fusion gate, seldom-seen exemption and surveyed-map "
+        "seed options apply to the single filter only: set hypotheses to 1 (--hypotheses 1)");
+  }
+  if (!known_association && options.hypotheses < 1) {
+    throw std::invalid_argument(fmt::format("MRCLAM: hypotheses must be at least 1, not {}", options.hypotheses));
+  }
+  const HypothesisSearch search{chi_square_quantile(options.hypothesis_search_probability, 2.0),
+                                chi_square_quantile(options.gate_probability, 2.0),
+                                options.new_landmark_cost,
+                                options.hypothesis_branching,
+                                options.hypotheses,
+                                options.association == MrclamAssociation::kJcbb,
+                                slam.config().jcbb.joint_probability};
   std::vector<std::unique_ptr<Hypothesis>> hypotheses;
-  if (multi) hypotheses.push_back(std::make_unique<Hypothesis>(Hypothesis{slam, updater, {}, {}, {}, {}, 0, 0.0}));
+  std::unique_ptr<Hypothesis> barcode_hypothesis;
+  if (multi) {
+    hypotheses.push_back(std::make_unique<Hypothesis>(Hypothesis{slam, updater, {}, {}, {}, {}, {}, kNewLandmarkBase, 0.0}));
+    if (options.score_barcode_hypothesis) barcode_hypothesis = std::make_unique<Hypothesis>(*hypotheses.front());
+  }
 
   MrclamSlamResult result;
   result.robot = robot;
@@ -733,6 +801,10 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
         predict(h->slam, velocity, event.time - last_time, noise, h->pre_update_pose);
         h->updater.advance_odometry(velocity, event.time - last_time, noise);
       }
+      if (barcode_hypothesis) {
+        predict(barcode_hypothesis->slam, velocity, event.time - last_time, noise, barcode_hypothesis->pre_update_pose);
+        barcode_hypothesis->updater.advance_odometry(velocity, event.time - last_time, noise);
+      }
     } else {
       predict(slam, velocity, event.time - last_time, noise, pre_update_pose);
       if (known_association) updater.advance_odometry(velocity, event.time - last_time, noise);
@@ -760,7 +832,10 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
       if (known_association) {
         updater.observe(slam, event.time, known, result, pre_update_pose);
       } else if (multi) {
-        if (!unknown.empty()) step_hypotheses(hypotheses, event.time, unknown, unknown_subjects, options, association_gate);
+        if (!unknown.empty()) {
+          step_hypotheses(hypotheses, event.time, unknown, unknown_subjects, search);
+          if (barcode_hypothesis) step_barcode_hypothesis(barcode_hypothesis, event.time, unknown, unknown_subjects, search);
+        }
       } else {
         if (correlated_unknown) recent_readings.advance(event.time);
         const ScanStatistics stats =
@@ -854,7 +929,17 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     result.initialized = best.counters.initialized;
     result.downweighted = best.counters.downweighted;
     result.first_estimate_resets = best.counters.first_estimate_resets;
+    result.best_hypothesis_cost = best.cost;
+    if (barcode_hypothesis) result.barcode_hypothesis_cost = barcode_hypothesis->cost;
   }
+  if (multi && std::getenv("DBG_HIST")) {
+    for (const auto& [id, m] : hypotheses.front()->subjects_of) {
+      std::fprintf(stderr, "lm %ld:", static_cast<long>(id));
+      for (const auto& [sub, cnt] : m) std::fprintf(stderr, " %d:%ld", sub, cnt);
+      std::fprintf(stderr, "\n");
+    }
+  }
+  if (multi) std::fprintf(stderr, "best hypothesis cost %.1f\n", hypotheses.front()->cost);
   const RangeBearingSlam& final_slam = multi ? hypotheses.front()->slam : slam;
   std::map<LandmarkId, int> majority;
   for (const auto& [id, histogram] : subjects_of) {

@@ -113,10 +113,17 @@ struct MrclamSlamOptions {
   /// Unknown association by multiple hypotheses (> 1: the beam width; 1 = the single
   /// filter of observe_unknown): each hypothesis a whole filter fed through the known
   /// path's updater; every scan each proposes `hypothesis_branching` assignments.
-  int hypotheses = 1;
+  int hypotheses = 50;
   int hypothesis_branching = 3;
   /// -2 log of a new landmark's prior odds against a mapped one, added to ln det R.
-  double new_landmark_cost = 9.21;
+  double new_landmark_cost = 30.0;
+  /// Candidates of a reading: landmarks within this chi-square probability; a
+  /// pairing's distance counts at most the `gate_probability` quantile (a robust
+  /// likelihood: beyond it the updater rejects the reading, no new landmark needed).
+  double hypothesis_search_probability = 0.999999;
+  /// Diagnostic: also run the hypothesis that follows the barcodes, scored alike
+  /// (MrclamSlamResult::barcode_hypothesis_cost).
+  bool score_barcode_hypothesis = false;
   /// The record keeps one pose per this many seconds (and one at every scan).
   double record_interval = 0.05;
   /// Called every ~5 % of the events with the fraction done (for progress output).
@@ -163,6 +170,11 @@ struct MrclamSlamResult {
   long wrong_associations = 0;
   /// Landmarks in the final map whose label another landmark of the map already has.
   long duplicate_landmarks = 0;
+  /// Multiple-hypothesis association: -2 log likelihood of the beam's best hypothesis
+  /// and (MrclamSlamOptions::score_barcode_hypothesis) of the one following the
+  /// barcodes; NaN when not run.
+  double best_hypothesis_cost = std::numeric_limits<double>::quiet_NaN();
+  double barcode_hypothesis_cost = std::numeric_limits<double>::quiet_NaN();
   // Known association: how separable the landmarks are on this run's own map and pose,
   // over the readings of mapped landmarks: readings for which another landmark passes
   // the gate, and for which another landmark is nearer (Mahalanobis) than the true one

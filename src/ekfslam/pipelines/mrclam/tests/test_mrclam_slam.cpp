@@ -289,10 +289,8 @@ TEST(MrclamSlam, ModellingBeatsThePreviousModel) {
 // the readings (asserted first). A test that abstains when the runner-up is within a
 // likelihood ratio of 10 pairs 72-88 % of them with 0.23-0.66 % wrong on that map, so
 // the known run's map would be good enough for 1 %; without the barcodes the map is
-// built from the pairings, and errors compound once it holds wrong ones. Measured (this commit, robot 5): JCBB
-// 12.2 % wrong, aligned ATE 0.165 m against 0.166 m known (ratio 0.99, raw 0.68); NN
-// 22.9 %, ratio 1.16. The bounds are those figures plus a margin; docs/mrclam_slam.md
-// has all five robots (`ekfslam mrclam --table`).
+// built from the pairings, and errors compound once it holds wrong ones.
+// docs/mrclam_slam.md has all five robots (`ekfslam mrclam --table`).
 TEST(MrclamSlam, LandmarkClustersAreBelowTheSensorsResolution) {
   for (int robot = 1; robot <= kMrclamRobotCount; ++robot) {
     const RobotFigures& f = shipped()[static_cast<std::size_t>(robot - 1)];
@@ -306,7 +304,47 @@ TEST(MrclamSlam, LandmarkClustersAreBelowTheSensorsResolution) {
   }
 }
 
+// The shipped unknown association: a beam of 50 hypotheses (MrclamSlamOptions::
+// hypotheses). Measured on robot 5: JCBB 4.4 % wrong, aligned ATE 0.138 m (ratio 0.83
+// to known); NN 4.6 %, 0.163 m (0.98); the single filter gets 12.2 % and 22.9 %
+// (below). The ATE bound is the 20 %; the wrong-fraction bound is the measured
+// figure plus a margin, far above the 1 % (see docs/mrclam_slam.md). The
+// barcode-following hypothesis, scored alike, is dearer than the beam's best (+312):
+// on this robot the likelihood itself prefers a slightly wrong map, so a wider beam
+// cannot reach it.
 TEST(MrclamSlam, UnknownAssociationOnRobot5) {
+  constexpr int kRobot = 5;
+  const RobotFigures& known = shipped()[kRobot - 1];
+  for (const MrclamAssociation method : {MrclamAssociation::kJcbb, MrclamAssociation::kNearestNeighbour}) {
+    SCOPED_TRACE(to_string(method));
+    MrclamSlamOptions options;
+    options.noise = known.model;
+    options.association = method;
+    options.score_barcode_hypothesis = method == MrclamAssociation::kJcbb;
+    const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
+    const MrclamRunMetrics metrics = mrclam_metrics(result);
+    ASSERT_GT(result.associated_readings, 4000);  // of 4224 readings of mapped landmarks (known run)
+    const double wrong = static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings);
+    const double ratio = metrics.ate_aligned_rmse / known.slam.ate_aligned_rmse;
+    std::printf("robot %d %s, %d hypotheses: %.2f %% wrong of %ld, aligned ATE %.3f m (known %.3f, ratio %.2f), "
+                "%zu landmarks, %ld duplicates, cost best %.1f barcodes %.1f\n",
+                kRobot, to_string(method).c_str(), options.hypotheses, 100.0 * wrong, result.associated_readings,
+                metrics.ate_aligned_rmse, known.slam.ate_aligned_rmse, ratio, result.landmarks.size(),
+                result.duplicate_landmarks, result.best_hypothesis_cost, result.barcode_hypothesis_cost);
+    EXPECT_LE(wrong, 0.07);
+    EXPECT_LE(ratio, 1.2);
+    EXPECT_GE(static_cast<long>(result.landmarks.size()) - result.duplicate_landmarks, 14);
+    EXPECT_LE(result.duplicate_landmarks, 3);
+    if (method == MrclamAssociation::kJcbb) {
+      EXPECT_GT(result.barcode_hypothesis_cost, result.best_hypothesis_cost);
+    }
+  }
+}
+
+// The single filter (hypotheses = 1, RangeBearingSlam::observe_unknown). Measured on
+// robot 5: JCBB 12.2 % wrong, aligned ATE 0.165 m against 0.166 m known (ratio 0.99,
+// raw 0.68); NN 22.9 %, ratio 1.16. The bounds are those figures plus a margin.
+TEST(MrclamSlam, SingleFilterUnknownAssociationOnRobot5) {
   constexpr int kRobot = 5;
   const RobotFigures& known = shipped()[kRobot - 1];
   struct Case {
@@ -319,6 +357,7 @@ TEST(MrclamSlam, UnknownAssociationOnRobot5) {
     MrclamSlamOptions options;
     options.noise = known.model;
     options.association = c.association;
+    options.hypotheses = 1;
     const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
     const MrclamRunMetrics metrics = mrclam_metrics(result);
     ASSERT_GT(result.associated_readings, 3500);  // of 4224 readings of mapped landmarks (known run)
@@ -365,6 +404,7 @@ TEST(MrclamSlam, SurveyedMapSeedLeavesThePoseErrorAgainstARigidMap) {
   MrclamSlamOptions options;
   options.noise = shipped()[kRobot - 1].model;
   options.association = MrclamAssociation::kJcbb;
+  options.hypotheses = 1;  // the single filter's option
   options.seed_surveyed_map = true;
   const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
   const MrclamRunMetrics metrics = mrclam_metrics(result);
@@ -388,6 +428,7 @@ TEST(MrclamSlam, TightFusionGateTradesWrongPairingsForDrift) {
   MrclamSlamOptions options;
   options.noise = known.model;
   options.association = MrclamAssociation::kJcbb;
+  options.hypotheses = 1;  // the single filter's option
   options.fusion_gate_probability = 0.4;
   const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
   const MrclamRunMetrics metrics = mrclam_metrics(result);

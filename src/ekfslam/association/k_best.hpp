@@ -1,0 +1,38 @@
+#pragma once
+// The k cheapest one-to-one associations of a scan, for multiple-hypothesis
+// association (Cox & Leonard 1994; Reid 1979): each reading goes to one of its
+// candidates or to no landmark (a new one), and every alternative is scored by
+// -2 log likelihood, so that a beam over whole filters can keep the runners-up alive
+// until later scans decide.
+//
+// Cost of a pairing: min(d^2, distance_cap) + ln det S. The cap makes the likelihood
+// robust: a reading beyond it still belongs to its landmark (after a blind stretch,
+// or an outlier) at a bounded cost, instead of forcing a new landmark. Cost of "no
+// landmark": the caller's per reading (e.g. the prior odds of a new landmark plus
+// ln det R). The search enumerates the interpretation tree exhaustively, so callers
+// keep the candidates per reading few (CompatibilityOptions::max_candidates_per_reading).
+
+#include <cstddef>
+#include <functional>
+#include <vector>
+
+#include "ekfslam/association/compatibility.hpp"
+
+namespace ekfslam::association {
+
+struct ScoredAssociation {
+  Association association;  ///< kNoLandmark: the reading starts a new landmark
+  double cost = 0.0;        ///< -2 log likelihood, up to a constant
+};
+
+/// Up to `keep` associations, cheapest first, that `accept` (if given) admits.
+/// `no_landmark_cost` has one entry per reading. Throws std::invalid_argument if its
+/// size differs from the table's readings or an interpretation tree would exceed
+/// `max_leaves` (the enumeration is exponential in the readings).
+std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& table,
+                                                   const std::vector<double>& no_landmark_cost,
+                                                   double distance_cap, std::size_t keep,
+                                                   const std::function<bool(const Association&)>& accept = {},
+                                                   std::size_t max_leaves = 200000);
+
+}  // namespace ekfslam::association
