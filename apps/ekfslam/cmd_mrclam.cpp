@@ -331,24 +331,24 @@ void register_mrclam_command(CLI::App& app) {
                 "Run every robot with known, nn and jcbb association and print the per-robot table "
                 "(wrong associations, ATE against known); writes OUT/association_table.json");
   cmd->add_option("--ambiguity-ratio", options->ambiguity_ratio,
-                  "Unknown association: fuse a pairing only if no other landmark is at least 1/ratio as "
+                  "Unknown association, single filter (--hypotheses 1): fuse a pairing only if no other landmark is at least 1/ratio as "
                   "likely (0 = fuse every pairing)")
       ->capture_default_str();
   cmd->add_option("--max-init-range", options->max_init_range,
-                  "Unknown association: readings beyond this range [m] do not found landmarks")
+                  "Unknown association, single filter (--hypotheses 1): readings beyond this range [m] do not found landmarks")
       ->capture_default_str();
   cmd->add_option("--fusion-gate", options->fusion_gate,
-                  "Unknown association: fuse a paired reading only within this chi-square probability "
+                  "Unknown association, single filter (--hypotheses 1): fuse a paired reading only within this chi-square probability "
                   "(1 = off); the others count as detections and go to the tentative stage")
       ->capture_default_str();
   cmd->add_flag("--withheld-not-tentative", options->withheld_not_tentative,
-                "Unknown association: readings held back by --fusion-gate do not go to the tentative stage");
+                "Unknown association, single filter (--hypotheses 1): readings held back by --fusion-gate do not go to the tentative stage");
   cmd->add_option("--fusion-gate-recent", options->fusion_gate_recent,
-                  "Unknown association: --fusion-gate applies only to landmarks fused within this many "
+                  "Unknown association, single filter (--hypotheses 1): --fusion-gate applies only to landmarks fused within this many "
                   "scans (0 = always)")
       ->capture_default_str();
   cmd->add_option("--seldom-seen-exempt", options->seldom_seen_exempt,
-                  "Unknown association: landmarks with this many detections are never removed as seldom "
+                  "Unknown association, single filter (--hypotheses 1): landmarks with this many detections are never removed as seldom "
                   "seen (0 = none)")
       ->capture_default_str();
   cmd->add_option("--hypotheses", options->hypotheses,
@@ -364,7 +364,7 @@ void register_mrclam_command(CLI::App& app) {
                 "Unknown association (--hypotheses), diagnostic: also score the hypothesis that follows the "
                 "barcodes (summary.json: barcode_hypothesis_cost against best_hypothesis_cost)");
   cmd->add_flag("--seed-surveyed-map", options->seed_surveyed_map,
-                "Unknown association, diagnostic: start the map from the surveyed landmarks (separates the "
+                "Unknown association, single filter (--hypotheses 1), diagnostic: start the map from the surveyed landmarks (separates the "
                 "association from the map building)");
   cmd->add_option("--delayed-init-heading-sigma", options->delayed_init_heading_sigma,
                   "Known association: landmarks first seen while the heading std exceeds this (rad) are "

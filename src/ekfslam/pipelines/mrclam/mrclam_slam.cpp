@@ -932,14 +932,6 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     result.best_hypothesis_cost = best.cost;
     if (barcode_hypothesis) result.barcode_hypothesis_cost = barcode_hypothesis->cost;
   }
-  if (multi && std::getenv("DBG_HIST")) {
-    for (const auto& [id, m] : hypotheses.front()->subjects_of) {
-      std::fprintf(stderr, "lm %ld:", static_cast<long>(id));
-      for (const auto& [sub, cnt] : m) std::fprintf(stderr, " %d:%ld", sub, cnt);
-      std::fprintf(stderr, "\n");
-    }
-  }
-  if (multi) std::fprintf(stderr, "best hypothesis cost %.1f\n", hypotheses.front()->cost);
   const RangeBearingSlam& final_slam = multi ? hypotheses.front()->slam : slam;
   std::map<LandmarkId, int> majority;
   for (const auto& [id, histogram] : subjects_of) {
