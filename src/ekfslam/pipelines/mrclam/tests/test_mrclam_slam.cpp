@@ -312,7 +312,9 @@ TEST(MrclamSlam, LandmarkClustersAreBelowTheSensorsResolution) {
 // barcode-following hypothesis, scored alike, is dearer than the beam's best (+312):
 // on this robot the likelihood itself prefers a slightly wrong map, so a wider beam
 // cannot reach it.
-TEST(MrclamSlam, UnknownAssociationOnRobot5) {
+// Release only (label heavy: ~12 min under the sanitizers); SmallBeamOnRobot5 runs the
+// same path there.
+TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
   constexpr int kRobot = 5;
   const RobotFigures& known = shipped()[kRobot - 1];
   for (const MrclamAssociation method : {MrclamAssociation::kJcbb, MrclamAssociation::kNearestNeighbour}) {
@@ -339,6 +341,25 @@ TEST(MrclamSlam, UnknownAssociationOnRobot5) {
       EXPECT_GT(result.barcode_hypothesis_cost, result.best_hypothesis_cost);
     }
   }
+}
+
+// The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
+// 5 only. Measured: 5.1 % wrong, aligned ATE 0.167 m against 0.166 m known (ratio 1.00).
+TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
+  constexpr int kRobot = 5;
+  const RobotFigures known = evaluate(kRobot, {}, {}, false);
+  MrclamSlamOptions options;
+  options.noise = known.model;
+  options.association = MrclamAssociation::kJcbb;
+  options.hypotheses = 4;
+  const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
+  const MrclamRunMetrics metrics = mrclam_metrics(result);
+  ASSERT_GT(result.associated_readings, 4000);
+  const double wrong = static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings);
+  const double ratio = metrics.ate_aligned_rmse / known.slam.ate_aligned_rmse;
+  std::printf("robot %d jcbb, 4 hypotheses: %.2f %% wrong, aligned ATE ratio %.2f\n", kRobot, 100.0 * wrong, ratio);
+  EXPECT_LE(wrong, 0.08);
+  EXPECT_LE(ratio, 1.2);
 }
 
 // The single filter (hypotheses = 1, RangeBearingSlam::observe_unknown). Measured on
