@@ -304,6 +304,26 @@ TEST(MrclamSlam, LandmarkClustersAreBelowTheSensorsResolution) {
   }
 }
 
+// One unknown-association run of a robot, with the figures the tests assert: the
+// wrong-association fraction and the aligned ATE against the known run's.
+struct UnknownRun {
+  MrclamSlamResult result;
+  MrclamRunMetrics metrics;
+  double wrong = 0.0;
+  double ratio = 0.0;
+};
+
+UnknownRun run_unknown(int robot, const RobotFigures& known, MrclamSlamOptions options) {
+  options.noise = known.model;
+  UnknownRun run;
+  run.result = run_mrclam_slam(dataset6(), robot, options);
+  run.metrics = mrclam_metrics(run.result);
+  run.wrong = static_cast<double>(run.result.wrong_associations) /
+              static_cast<double>(std::max(run.result.associated_readings, 1L));
+  run.ratio = run.metrics.ate_aligned_rmse / known.slam.ate_aligned_rmse;
+  return run;
+}
+
 // The shipped unknown association: a beam of 50 hypotheses (MrclamSlamOptions::
 // hypotheses). Measured on robot 5: JCBB 4.4 % wrong, aligned ATE 0.138 m (ratio 0.83
 // to known); NN 4.6 %, 0.163 m (0.98); the single filter gets 12.2 % and 22.9 %
@@ -320,14 +340,10 @@ TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
   for (const MrclamAssociation method : {MrclamAssociation::kJcbb, MrclamAssociation::kNearestNeighbour}) {
     SCOPED_TRACE(to_string(method));
     MrclamSlamOptions options;
-    options.noise = known.model;
     options.association = method;
     options.score_barcode_hypothesis = method == MrclamAssociation::kJcbb;
-    const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
-    const MrclamRunMetrics metrics = mrclam_metrics(result);
+    const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
     ASSERT_GT(result.associated_readings, 4000);  // of 4224 readings of mapped landmarks (known run)
-    const double wrong = static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings);
-    const double ratio = metrics.ate_aligned_rmse / known.slam.ate_aligned_rmse;
     std::printf("robot %d %s, %d hypotheses: %.2f %% wrong of %ld, aligned ATE %.3f m (known %.3f, ratio %.2f), "
                 "%zu landmarks, %ld duplicates, cost best %.1f barcodes %.1f\n",
                 kRobot, to_string(method).c_str(), options.hypotheses, 100.0 * wrong, result.associated_readings,
@@ -349,14 +365,10 @@ TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   constexpr int kRobot = 5;
   const RobotFigures known = evaluate(kRobot, {}, {}, false);
   MrclamSlamOptions options;
-  options.noise = known.model;
   options.association = MrclamAssociation::kJcbb;
   options.hypotheses = 4;
-  const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
-  const MrclamRunMetrics metrics = mrclam_metrics(result);
+  const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
   ASSERT_GT(result.associated_readings, 4000);
-  const double wrong = static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings);
-  const double ratio = metrics.ate_aligned_rmse / known.slam.ate_aligned_rmse;
   std::printf("robot %d jcbb, 4 hypotheses: %.2f %% wrong, aligned ATE ratio %.2f\n", kRobot, 100.0 * wrong, ratio);
   EXPECT_LE(wrong, 0.08);
   EXPECT_LE(ratio, 1.2);
@@ -376,14 +388,10 @@ TEST(MrclamSlam, SingleFilterUnknownAssociationOnRobot5) {
   for (const Case& c : {Case{MrclamAssociation::kJcbb, 0.15, 1.2}, Case{MrclamAssociation::kNearestNeighbour, 0.27, 1.35}}) {
     SCOPED_TRACE(to_string(c.association));
     MrclamSlamOptions options;
-    options.noise = known.model;
     options.association = c.association;
     options.hypotheses = 1;
-    const MrclamSlamResult result = run_mrclam_slam(dataset6(), kRobot, options);
-    const MrclamRunMetrics metrics = mrclam_metrics(result);
+    const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
     ASSERT_GT(result.associated_readings, 3500);  // of 4224 readings of mapped landmarks (known run)
-    const double wrong = static_cast<double>(result.wrong_associations) / static_cast<double>(result.associated_readings);
-    const double ratio = metrics.ate_aligned_rmse / known.slam.ate_aligned_rmse;
     std::printf("robot %d %s: %.2f %% wrong of %ld, aligned ATE %.3f m (known %.3f, ratio %.2f), raw %.3f m (known %.3f), "
                 "%zu landmarks, %ld duplicates\n",
                 kRobot, to_string(c.association).c_str(), 100.0 * wrong, result.associated_readings,
