@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 #include <Eigen/LU>
@@ -19,30 +20,46 @@ std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& tab
     throw std::invalid_argument(fmt::format("k_best_associations: {} no-landmark costs for {} readings",
                                             no_landmark_cost.size(), n));
   }
-  double leaves = 1.0;
-  for (const auto& candidates : table.candidates) leaves *= static_cast<double>(candidates.size() + 1);
-  if (leaves > static_cast<double>(max_leaves)) {
-    throw std::invalid_argument(fmt::format("k_best_associations: {:.0f} interpretations exceed the cap of {}",
-                                            leaves, max_leaves));
-  }
-  // Pairing costs once per candidate.
+  // Pairing costs once per candidate, and a lower bound on what the readings from k on
+  // add (each its cheapest option, ignoring the one-to-one constraint) for pruning.
   std::vector<std::vector<double>> pairing_cost(n);
+  std::vector<double> bound_from(n + 1, 0.0);
   for (std::size_t k = 0; k < n; ++k) {
     for (const Candidate& c : table.candidates[k]) {
       pairing_cost[k].push_back(std::min(c.distance_squared, distance_cap) + std::log(c.S.determinant()));
     }
   }
-  std::vector<ScoredAssociation> all;
+  for (std::size_t k = n; k-- > 0;) {
+    double cheapest = no_landmark_cost[k];
+    for (double c : pairing_cost[k]) cheapest = std::min(cheapest, c);
+    bound_from[k] = bound_from[k + 1] + cheapest;
+  }
+  // Depth-first, cutting every branch that cannot beat the keep-th best accepted leaf.
+  std::vector<ScoredAssociation> best;  // sorted, at most `keep`
+  std::size_t leaves = 0;
   ScoredAssociation partial{empty_association(table), 0.0};
-  const auto search = [&](const auto& self, std::size_t k) -> void {
+  const auto worst_kept = [&] {
+    return best.size() < keep ? std::numeric_limits<double>::infinity() : best.back().cost;
+  };
+  // The cost travels down the path (not added and taken back), so a leaf's cost does
+  // not depend on which branches were cut before it.
+  const auto search = [&](const auto& self, std::size_t k, double cost) -> void {
+    if (cost + bound_from[k] >= worst_kept()) return;
     if (k == n) {
-      all.push_back(partial);
+      if (++leaves > max_leaves) {
+        throw std::invalid_argument(
+            fmt::format("k_best_associations: more than {} interpretations to score", max_leaves));
+      }
+      if (accept && !accept(partial.association)) return;
+      partial.cost = cost;
+      const auto at = std::upper_bound(best.begin(), best.end(), cost,
+                                       [](double c, const ScoredAssociation& a) { return c < a.cost; });
+      best.insert(at, partial);
+      if (best.size() > keep) best.pop_back();
       return;
     }
     // No landmark for this reading.
-    partial.cost += no_landmark_cost[k];
-    self(self, k + 1);
-    partial.cost -= no_landmark_cost[k];
+    self(self, k + 1, cost + no_landmark_cost[k]);
     for (std::size_t c = 0; c < table.candidates[k].size(); ++c) {
       const LandmarkId id = table.candidates[k][c].landmark;
       const auto& taken = partial.association.landmark_of_reading;
@@ -54,23 +71,14 @@ std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& tab
       partial.association.candidate_of_reading[k] = static_cast<int>(c);
       ++partial.association.pairings;
       partial.association.distance_squared += table.candidates[k][c].distance_squared;
-      partial.cost += pairing_cost[k][c];
-      self(self, k + 1);
-      partial.cost -= pairing_cost[k][c];
+      self(self, k + 1, cost + pairing_cost[k][c]);
       partial.association.distance_squared -= table.candidates[k][c].distance_squared;
       --partial.association.pairings;
       partial.association.candidate_of_reading[k] = -1;
       partial.association.landmark_of_reading[k] = kNoLandmark;
     }
   };
-  search(search, 0);
-  std::stable_sort(all.begin(), all.end(),
-                   [](const ScoredAssociation& a, const ScoredAssociation& b) { return a.cost < b.cost; });
-  std::vector<ScoredAssociation> best;
-  for (ScoredAssociation& a : all) {
-    if (best.size() == keep) break;
-    if (!accept || accept(a.association)) best.push_back(std::move(a));
-  }
+  if (keep > 0) search(search, 0, 0.0);
   return best;
 }
 

@@ -9,8 +9,8 @@
 // robust: a reading beyond it still belongs to its landmark (after a blind stretch,
 // or an outlier) at a bounded cost, instead of forcing a new landmark. Cost of "no
 // landmark": the caller's per reading (e.g. the prior odds of a new landmark plus
-// ln det R). The search enumerates the interpretation tree exhaustively, so callers
-// keep the candidates per reading few (CompatibilityOptions::max_candidates_per_reading).
+// ln det R). Callers keep the candidates per reading few
+// (CompatibilityOptions::max_candidates_per_reading): the tree grows exponentially.
 
 #include <cstddef>
 #include <functional>
@@ -26,9 +26,11 @@ struct ScoredAssociation {
 };
 
 /// Up to `keep` associations, cheapest first, that `accept` (if given) admits.
-/// `no_landmark_cost` has one entry per reading. Throws std::invalid_argument if its
-/// size differs from the table's readings or an interpretation tree would exceed
-/// `max_leaves` (the enumeration is exponential in the readings).
+/// `no_landmark_cost` has one entry per reading. Depth-first with branch and bound (a
+/// branch is cut when its cost plus each remaining reading's cheapest option cannot
+/// beat the keep-th best), so the search is exact and usually visits few leaves.
+/// Throws std::invalid_argument if the sizes differ or more than `max_leaves` leaves
+/// would have to be scored.
 std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& table,
                                                    const std::vector<double>& no_landmark_cost,
                                                    double distance_cap, std::size_t keep,

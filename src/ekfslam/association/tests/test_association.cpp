@@ -598,7 +598,7 @@ TEST(KBestAssociations, CheapestFirstOneToOneAndCapped) {
   EXPECT_NEAR(filtered[0].cost, 2.0 + 0.5 + 30.0, 1e-12);
   // Bad input.
   EXPECT_THROW(association::k_best_associations(table, {1.0}, cap, 1), std::invalid_argument);
-  EXPECT_THROW(association::k_best_associations(table, no_landmark, cap, 1, {}, 5), std::invalid_argument);
+  EXPECT_THROW(association::k_best_associations(table, no_landmark, cap, 100, {}, 5), std::invalid_argument);  // 10 leaves
 }
 
 }  // namespace
