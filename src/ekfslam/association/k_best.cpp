@@ -10,6 +10,10 @@
 
 namespace ekfslam::association {
 
+double pairing_cost(double distance_squared, const Eigen::MatrixXd& S, double distance_cap) {
+  return std::min(distance_squared, distance_cap) + std::log(S.determinant());
+}
+
 std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& table,
                                                    const std::vector<double>& no_landmark_cost,
                                                    double distance_cap, std::size_t keep,
@@ -26,7 +30,7 @@ std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& tab
   std::vector<double> bound_from(n + 1, 0.0);
   for (std::size_t k = 0; k < n; ++k) {
     for (const Candidate& c : table.candidates[k]) {
-      pairing_cost[k].push_back(std::min(c.distance_squared, distance_cap) + std::log(c.S.determinant()));
+      pairing_cost[k].push_back(association::pairing_cost(c.distance_squared, c.S, distance_cap));
     }
   }
   for (std::size_t k = n; k-- > 0;) {

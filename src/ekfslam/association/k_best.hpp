@@ -25,6 +25,9 @@ struct ScoredAssociation {
   double cost = 0.0;        ///< -2 log likelihood, up to a constant
 };
 
+/// -2 log likelihood of one pairing, up to a constant: min(d^2, distance_cap) + ln det S.
+double pairing_cost(double distance_squared, const Eigen::MatrixXd& S, double distance_cap);
+
 /// Up to `keep` associations, cheapest first, that `accept` (if given) admits.
 /// `no_landmark_cost` has one entry per reading. Depth-first with branch and bound (a
 /// branch is cut when its cost plus each remaining reading's cheapest option cannot

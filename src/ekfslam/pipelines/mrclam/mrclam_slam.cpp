@@ -679,10 +679,14 @@ void step_barcode_hypothesis(std::unique_ptr<Hypothesis>& h, double time, const 
     const auto& candidates = table.candidates[k];
     const auto c = std::find_if(candidates.begin(), candidates.end(),
                                 [&](const association::Candidate& x) { return x.landmark == it->second; });
-    // Not among the few nearest: it costs at least the cap.
-    const LinearizedObservation obs = h->slam.linearize(it->second, z[k]);
-    const double log_det = std::log(h->slam.filter().innovation_covariance(obs).determinant());
-    cost += (c != candidates.end() ? std::min(c->distance_squared, search.distance_cap) : search.distance_cap) + log_det;
+    if (c != candidates.end()) {
+      cost += association::pairing_cost(c->distance_squared, c->S, search.distance_cap);
+    } else {
+      // Not among the few nearest: it costs at least the cap.
+      const LinearizedObservation obs = h->slam.linearize(it->second, z[k]);
+      cost += association::pairing_cost(search.distance_cap, h->slam.filter().innovation_covariance(obs),
+                                        search.distance_cap);
+    }
   }
   h = apply_assignment(*h, cost, time, z, subjects, ids);
 }
