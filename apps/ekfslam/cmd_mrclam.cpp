@@ -33,6 +33,8 @@ struct MrclamOptions {
   int hypotheses = 50;
   int hypothesis_branching = 3;
   double new_landmark_cost = 30.0;
+  double merge_distance = 0.0;
+  bool correlated_likelihood = false;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -40,6 +42,17 @@ struct MrclamOptions {
   bool replace_provisional = true;
   double replacement_correction = 0.2;
 };
+
+// associations.csv: every landmark reading, the landmark it went to and whether that
+// counts as a wrong association (MrclamAssociationRecord).
+void write_association_log(const std::filesystem::path& path, const pipelines::MrclamSlamResult& result) {
+  std::ofstream file(path);
+  file << "time,barcode_subject,landmark,landmark_label,started_landmark,wrong\n";
+  for (const auto& r : result.association_log) {
+    file << fmt::format("{:.3f},{},{},{},{},{}\n", r.time, r.subject, r.landmark, r.landmark_label,
+                        r.started_landmark ? 1 : 0, r.wrong ? 1 : 0);
+  }
+}
 
 double fused_share(const pipelines::MrclamSlamResult& result) {
   return result.readings > 0
@@ -57,6 +70,8 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.hypotheses = options.hypotheses;
   slam.hypothesis_branching = options.hypothesis_branching;
   slam.new_landmark_cost = options.new_landmark_cost;
+  slam.hypothesis_merge_distance = options.merge_distance;
+  slam.hypothesis_correlated_likelihood = options.correlated_likelihood;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -283,6 +298,7 @@ void run_mrclam(const MrclamOptions& options) {
         "received, tentative and fused) differs from the reading's barcode; fraction = wrong / associated_readings";
     summary["duplicate_landmarks"] = result.duplicate_landmarks;
     add_diagnostics(result, summary);
+    write_association_log(out / "associations.csv", result);
   }
   summary["filter_seconds"] = result.filter_seconds;
   summary["events"] = result.events;
@@ -310,8 +326,9 @@ void run_mrclam(const MrclamOptions& options) {
   }
   fmt::print("  filter time     {:.3f} s ({:.2f} us per event)\n", result.filter_seconds,
              1e6 * result.filter_seconds / static_cast<double>(result.events));
-  fmt::print("  wrote {}/{{trajectory.tum, reference.tum, dead_reckoning.tum, landmarks.csv, landmarks.ply, summary.json, map.svg, errors.svg, nees.svg}}\n",
-             options.out);
+  fmt::print("  wrote {}/{{trajectory.tum, reference.tum, dead_reckoning.tum, landmarks.csv, landmarks.ply, summary.json, "
+             "map.svg, errors.svg, nees.svg{}}}\n",
+             options.out, slam.association != pipelines::MrclamAssociation::kKnown ? ", associations.csv" : "");
 }
 
 }  // namespace
@@ -360,6 +377,12 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_option("--new-landmark-cost", options->new_landmark_cost,
                   "Unknown association (--hypotheses): -2 log prior odds of a new landmark against a mapped one")
       ->capture_default_str();
+  cmd->add_option("--merge-distance", options->merge_distance,
+                  "Unknown association (--hypotheses): merge hypotheses whose states differ by at most this in every "
+                  "element [m, rad] (0 = never)")
+      ->capture_default_str();
+  cmd->add_flag("--correlated-likelihood", options->correlated_likelihood,
+                "Unknown association (--hypotheses): score pairings with the correlated-error noise the update uses");
   cmd->add_flag("--score-barcode-hypothesis", options->score_barcode_hypothesis,
                 "Unknown association (--hypotheses), diagnostic: also score the hypothesis that follows the "
                 "barcodes (summary.json: barcode_hypothesis_cost against best_hypothesis_cost)");

@@ -19,20 +19,34 @@ std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& tab
                                                    double distance_cap, std::size_t keep,
                                                    const std::function<bool(const Association&)>& accept,
                                                    std::size_t max_leaves) {
-  const std::size_t n = table.reading_count();
-  if (no_landmark_cost.size() != n) {
-    throw std::invalid_argument(fmt::format("k_best_associations: {} no-landmark costs for {} readings",
-                                            no_landmark_cost.size(), n));
-  }
-  // Pairing costs once per candidate, and a lower bound on what the readings from k on
-  // add (each its cheapest option, ignoring the one-to-one constraint) for pruning.
-  std::vector<std::vector<double>> pairing_cost(n);
-  std::vector<double> bound_from(n + 1, 0.0);
-  for (std::size_t k = 0; k < n; ++k) {
+  std::vector<std::vector<double>> costs(table.reading_count());
+  for (std::size_t k = 0; k < table.reading_count(); ++k) {
     for (const Candidate& c : table.candidates[k]) {
-      pairing_cost[k].push_back(association::pairing_cost(c.distance_squared, c.S, distance_cap));
+      costs[k].push_back(association::pairing_cost(c.distance_squared, c.S, distance_cap));
     }
   }
+  return k_best_associations(table, costs, no_landmark_cost, keep, accept, max_leaves);
+}
+
+std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& table,
+                                                   const std::vector<std::vector<double>>& pairing_cost,
+                                                   const std::vector<double>& no_landmark_cost, std::size_t keep,
+                                                   const std::function<bool(const Association&)>& accept,
+                                                   std::size_t max_leaves) {
+  const std::size_t n = table.reading_count();
+  if (no_landmark_cost.size() != n || pairing_cost.size() != n) {
+    throw std::invalid_argument(fmt::format("k_best_associations: {} no-landmark and {} pairing costs for {} readings",
+                                            no_landmark_cost.size(), pairing_cost.size(), n));
+  }
+  for (std::size_t k = 0; k < n; ++k) {
+    if (pairing_cost[k].size() != table.candidates[k].size()) {
+      throw std::invalid_argument(fmt::format("k_best_associations: reading {} has {} candidates but {} pairing costs",
+                                              k, table.candidates[k].size(), pairing_cost[k].size()));
+    }
+  }
+  // A lower bound on what the readings from k on add (each its cheapest option,
+  // ignoring the one-to-one constraint), for pruning.
+  std::vector<double> bound_from(n + 1, 0.0);
   for (std::size_t k = n; k-- > 0;) {
     double cheapest = no_landmark_cost[k];
     for (double c : pairing_cost[k]) cheapest = std::min(cheapest, c);

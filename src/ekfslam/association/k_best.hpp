@@ -40,4 +40,12 @@ std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& tab
                                                    const std::function<bool(const Association&)>& accept = {},
                                                    std::size_t max_leaves = 200000);
 
+/// The same with the caller's cost of every pairing (`pairing_costs[k][c]` for the
+/// table's candidate c of reading k), e.g. a likelihood with a different noise model.
+std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& table,
+                                                   const std::vector<std::vector<double>>& pairing_costs,
+                                                   const std::vector<double>& no_landmark_cost, std::size_t keep,
+                                                   const std::function<bool(const Association&)>& accept = {},
+                                                   std::size_t max_leaves = 200000);
+
 }  // namespace ekfslam::association

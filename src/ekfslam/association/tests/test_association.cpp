@@ -599,6 +599,16 @@ TEST(KBestAssociations, CheapestFirstOneToOneAndCapped) {
   // Bad input.
   EXPECT_THROW(association::k_best_associations(table, {1.0}, cap, 1), std::invalid_argument);
   EXPECT_THROW(association::k_best_associations(table, no_landmark, cap, 100, {}, 5), std::invalid_argument);  // 10 leaves
+
+  // The caller's own pairing costs: making 0 -> 7 the cheapest option of reading 0 turns
+  // the best association into 7 / new / new (reading 1 loses landmark 7).
+  const std::vector<std::vector<double>> costs = {{-10.0, 2.0}, {0.5}, {cap + 2.0}};
+  const auto own = association::k_best_associations(table, costs, no_landmark, 3);
+  ASSERT_EQ(own.size(), 3U);
+  EXPECT_EQ(own[0].association.landmark_of_reading, (std::vector<LandmarkId>{7, association::kNoLandmark, 9}));
+  EXPECT_NEAR(own[0].cost, -10.0 + 10.0 + cap + 2.0, 1e-12);
+  EXPECT_THROW(association::k_best_associations(table, {{1.0}, {0.5}, {1.0}}, no_landmark, 1), std::invalid_argument);
+  EXPECT_THROW(association::k_best_associations(table, {{1.0, 2.0}}, no_landmark, 1), std::invalid_argument);
 }
 
 }  // namespace

@@ -278,6 +278,18 @@ class KnownAssociationUpdater {
     review_provisional(slam, prior_pose.z(), established_fused, calibration, result);
   }
 
+  /// The factors (range, bearing) by which observe() scales the noise of a reading of
+  /// `id` at `time`: its errors correlate with the landmark's readings in the window.
+  Eigen::Vector2d correlated_noise_scale(LandmarkId id, double time) const {
+    if (options_.correlation_window <= 0.0) return Eigen::Vector2d::Ones();
+    double n = 1.0;
+    if (const auto it = recent_readings_.find(id); it != recent_readings_.end()) {
+      for (const double t : it->second) n += time - t <= options_.correlation_window ? 1.0 : 0.0;
+    }
+    const double rho_r = options_.noise.range_error_correlation, rho_b = options_.noise.bearing_error_correlation;
+    return {(1.0 - rho_r) + rho_r * n, (1.0 - rho_b) + rho_b * n};
+  }
+
   /// Delayed initialisation: the odometry-only pose (a chain in its own frame) and, per
   /// held landmark, the covariance of that pose relative to the held reading's.
   void advance_odometry(const Eigen::Vector2d& velocity, double dt, const MrclamNoiseModel& noise) {
@@ -541,6 +553,21 @@ class RecentReadings {
 // decides. With JCBB the proposals must also pass the joint compatibility test.
 constexpr LandmarkId kNewLandmarkBase = 0;  // new landmarks get ids 0, 1, 2, ... per hypothesis
 
+// A hypothesis's association history, one node per image, shared with its ancestors
+// (copying a hypothesis copies a pointer, not the history).
+struct AssociationLogNode {
+  std::vector<MrclamAssociationRecord> image;
+  std::shared_ptr<const AssociationLogNode> previous;
+};
+
+std::vector<MrclamAssociationRecord> flatten(std::shared_ptr<const AssociationLogNode> node) {
+  std::vector<const AssociationLogNode*> nodes;
+  for (const AssociationLogNode* n = node.get(); n != nullptr; n = n->previous.get()) nodes.push_back(n);
+  std::vector<MrclamAssociationRecord> log;
+  for (auto it = nodes.rbegin(); it != nodes.rend(); ++it) log.insert(log.end(), (*it)->image.begin(), (*it)->image.end());
+  return log;
+}
+
 struct Hypothesis {
   RangeBearingSlam slam;
   KnownAssociationUpdater updater;
@@ -551,6 +578,7 @@ struct Hypothesis {
   std::map<int, LandmarkId> landmark_of_subject;          // barcode-following hypothesis only
   LandmarkId next_id = kNewLandmarkBase;
   double cost = 0.0;
+  std::shared_ptr<const AssociationLogNode> log;
 };
 
 struct HypothesisSearch {
@@ -561,6 +589,8 @@ struct HypothesisSearch {
   int beam;
   bool joint;            // JCBB: proposals must be jointly compatible
   double joint_probability;
+  double merge_distance;        // children whose states differ by at most this are merged; 0: never
+  bool correlated_likelihood;   // pairing costs with the updater's correlated-error noise
 };
 
 association::CompatibilityTable hypothesis_table(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
@@ -579,6 +609,33 @@ association::CompatibilityTable hypothesis_table(const RangeBearingSlam& slam, c
       options);
 }
 
+// -2 log likelihood of every candidate pairing. With the correlated-error likelihood,
+// the Mahalanobis distance uses the noise the updater would fuse the reading with
+// (one reading's R scaled for the landmark's recent readings): a burst of readings
+// sharing one error then counts about once, not once per reading, so a duplicate
+// landmark no longer pays for itself by fitting the burst. ln det S stays one
+// reading's, the normalisation every alternative shares.
+std::vector<std::vector<double>> pairing_costs(const association::CompatibilityTable& table,
+                                               const KnownAssociationUpdater& updater, double time,
+                                               const HypothesisSearch& search) {
+  std::vector<std::vector<double>> costs(table.reading_count());
+  for (std::size_t k = 0; k < table.reading_count(); ++k) {
+    for (const auto& c : table.candidates[k]) {
+      double d2 = c.distance_squared;
+      if (search.correlated_likelihood) {
+        const Eigen::Vector2d scale = updater.correlated_noise_scale(c.landmark, time);
+        Eigen::Matrix2d S = c.S;
+        S(0, 0) += c.observation.R(0, 0) * (scale.x() - 1.0);
+        S(1, 1) += c.observation.R(1, 1) * (scale.y() - 1.0);
+        const Eigen::Vector2d v = c.observation.innovation;
+        d2 = v.dot(S.ldlt().solve(v));
+      }
+      costs[k].push_back(association::pairing_cost(d2, c.S, search.distance_cap));
+    }
+  }
+  return costs;
+}
+
 std::vector<double> new_landmark_costs(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
                                        const HypothesisSearch& search) {
   std::vector<double> cost;
@@ -594,15 +651,19 @@ std::unique_ptr<Hypothesis> apply_assignment(const Hypothesis& parent, double co
                                              const std::vector<LandmarkId>& ids) {
   auto h = std::make_unique<Hypothesis>(parent);
   std::vector<RangeBearingReading> paired;
+  auto node = std::make_shared<AssociationLogNode>();
+  node->previous = parent.log;
   for (std::size_t k = 0; k < z.size(); ++k) {
     const bool is_new = ids[k] == association::kNoLandmark;
     const LandmarkId id = is_new ? h->next_id++ : ids[k];
     paired.push_back({id, z[k]});
+    node->image.push_back({time, subjects[k], id, is_new});
     ++h->subjects_of[id][subjects[k]];
     if (!is_new) ++h->fused_of[id][subjects[k]];
   }
   h->updater.observe(h->slam, time, paired, h->counters, h->pre_update_pose);
   h->cost = cost;
+  h->log = std::move(node);
   return h;
 }
 
@@ -635,19 +696,34 @@ void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, doubl
         return inside.pairings < 2 || association::jointly_compatible(slam.filter(), table, inside, search.joint_probability);
       };
     }
-    for (auto& a : association::k_best_associations(table, new_landmark_costs(slam, z, search), search.distance_cap,
+    for (auto& a : association::k_best_associations(table, pairing_costs(table, hypotheses[p]->updater, time, search),
+                                                     new_landmark_costs(slam, z, search),
                                                      static_cast<std::size_t>(search.branching), accept)) {
       children.push_back({hypotheses[p]->cost + a.cost, p, std::move(a.association.landmark_of_reading)});
     }
   }
-  const std::size_t n = std::min(children.size(), static_cast<std::size_t>(search.beam));
-  std::partial_sort(children.begin(), children.begin() + static_cast<std::ptrdiff_t>(n), children.end(),
-                    [](const Child& a, const Child& b) { return a.cost < b.cost; });
+  std::sort(children.begin(), children.end(), [](const Child& a, const Child& b) { return a.cost < b.cost; });
+  const std::size_t beam = static_cast<std::size_t>(search.beam);
   std::vector<std::unique_ptr<Hypothesis>> next;
-  next.reserve(n);
-  for (std::size_t c = 0; c < n; ++c) {
-    next.push_back(apply_assignment(*hypotheses[children[c].parent], children[c].cost, time, z, subjects,
-                                    children[c].ids));
+  next.reserve(beam);
+  // Merging (Cox & Leonard 1994): a child whose state is within merge_distance of a
+  // cheaper kept one, element by element, has the same future; it is dropped and the
+  // next child takes its place, so the beam spans distinct maps instead of one map's
+  // variants (without it the 50 hypotheses span ~5 units of -2 log likelihood, and a
+  // decision that costs 20 up front and pays back later is pruned at once).
+  const auto duplicate = [&](const Hypothesis& h) {
+    const auto m = h.slam.filter().mean();
+    for (const auto& kept : next) {
+      const auto k = kept->slam.filter().mean();
+      if (k.size() == m.size() && (k - m).cwiseAbs().maxCoeff() <= search.merge_distance) return true;
+    }
+    return false;
+  };
+  for (const Child& child : children) {
+    if (next.size() >= beam) break;
+    auto h = apply_assignment(*hypotheses[child.parent], child.cost, time, z, subjects, child.ids);
+    if (search.merge_distance > 0.0 && duplicate(*h)) continue;
+    next.push_back(std::move(h));
   }
   hypotheses = std::move(next);
 }
@@ -658,6 +734,7 @@ void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, doubl
 void step_barcode_hypothesis(std::unique_ptr<Hypothesis>& h, double time, const std::vector<Eigen::Vector2d>& z,
                              const std::vector<int>& subjects, const HypothesisSearch& search) {
   const association::CompatibilityTable table = hypothesis_table(h->slam, z, search);
+  const std::vector<std::vector<double>> pairing_cost = pairing_costs(table, h->updater, time, search);
   const std::vector<double> new_cost = new_landmark_costs(h->slam, z, search);
   std::vector<LandmarkId> ids;
   double cost = h->cost;
@@ -680,7 +757,7 @@ void step_barcode_hypothesis(std::unique_ptr<Hypothesis>& h, double time, const 
     const auto c = std::find_if(candidates.begin(), candidates.end(),
                                 [&](const association::Candidate& x) { return x.landmark == it->second; });
     if (c != candidates.end()) {
-      cost += association::pairing_cost(c->distance_squared, c->S, search.distance_cap);
+      cost += pairing_cost[k][static_cast<std::size_t>(c - candidates.begin())];
     } else {
       // Not among the few nearest: it costs at least the cap.
       const LinearizedObservation obs = h->slam.linearize(it->second, z[k]);
@@ -769,11 +846,14 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
                                 options.hypothesis_branching,
                                 options.hypotheses,
                                 options.association == MrclamAssociation::kJcbb,
-                                slam.config().jcbb.joint_probability};
+                                slam.config().jcbb.joint_probability,
+                                options.hypothesis_merge_distance,
+                                options.hypothesis_correlated_likelihood};
   std::vector<std::unique_ptr<Hypothesis>> hypotheses;
   std::unique_ptr<Hypothesis> barcode_hypothesis;
   if (multi) {
-    hypotheses.push_back(std::make_unique<Hypothesis>(Hypothesis{slam, updater, {}, {}, {}, {}, {}, kNewLandmarkBase, 0.0}));
+    hypotheses.push_back(
+        std::make_unique<Hypothesis>(Hypothesis{slam, updater, {}, {}, {}, {}, {}, kNewLandmarkBase, 0.0, nullptr}));
     if (options.score_barcode_hypothesis) barcode_hypothesis = std::make_unique<Hypothesis>(*hypotheses.front());
   }
 
@@ -853,6 +933,10 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
             recent_readings.add(mapped >= 0 ? mapped : tentative, event.time);
           }
           if (tentative >= 0) ++subjects_of[tentative][unknown_subjects[k]];
+          if (mapped >= 0 || tentative >= 0) {
+            result.association_log.push_back(
+                {event.time, unknown_subjects[k], mapped >= 0 ? mapped : tentative, mapped < 0});
+          }
           if (mapped >= 0) {
             // Diagnostics: is the reading's barcode another mapped landmark's running
             // label (a wrong pairing between mapped landmarks) or not mapped yet?
@@ -925,6 +1009,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     // The cheapest hypothesis is the result: its map, labels and counters.
     const Hypothesis& best = *hypotheses.front();
     subjects_of = best.subjects_of;
+    result.association_log = flatten(best.log);
     for (const auto& [id, histogram] : best.fused_of) {
       for (const auto& [subject, count] : histogram) assigned_readings.insert(assigned_readings.end(), static_cast<std::size_t>(count), {id, subject});
     }
@@ -957,6 +1042,10 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   for (const auto& [id, subject] : assigned_readings) {
     ++result.associated_readings;
     if (majority[id] != subject) ++result.wrong_associations;
+  }
+  for (MrclamAssociationRecord& record : result.association_log) {
+    record.landmark_label = majority[record.landmark];
+    record.wrong = !record.started_landmark && record.landmark_label != record.subject;
   }
   if (final_slam.filter().has_landmark(kCameraCalibrationId)) {
     result.camera_calibration = final_slam.filter().landmark_mean(kCameraCalibrationId);

@@ -117,6 +117,12 @@ struct MrclamSlamOptions {
   int hypothesis_branching = 3;
   /// -2 log of a new landmark's prior odds against a mapped one, added to ln det R.
   double new_landmark_cost = 30.0;
+  /// Hypothesis merging: a child whose state (pose, map) differs from a cheaper kept one
+  /// by at most this in every element [m, rad] is dropped; 0: never.
+  double hypothesis_merge_distance = 0.0;
+  /// The hypotheses' likelihood scores a pairing with the noise the update fuses it
+  /// with (correlated errors: one reading's R scaled for the landmark's recent readings).
+  bool hypothesis_correlated_likelihood = false;
   /// Candidates of a reading: landmarks within this chi-square probability; a
   /// pairing's distance counts at most the `gate_probability` quantile (a robust
   /// likelihood: beyond it the updater rejects the reading, no new landmark needed).
@@ -137,6 +143,16 @@ struct MrclamLandmarkEstimate {
   Eigen::Matrix2d covariance = Eigen::Matrix2d::Zero();
   bool has_truth = false;
   Eigen::Vector2d truth = Eigen::Vector2d::Zero();
+};
+
+/// One landmark reading and what the association did with it (unknown association).
+struct MrclamAssociationRecord {
+  double time = 0.0;
+  int subject = 0;          ///< the reading's barcode subject (ground truth, not used by the filter)
+  LandmarkId landmark = 0;  ///< the filter landmark it went to
+  bool started_landmark = false;  ///< it founded `landmark` (not an association)
+  int landmark_label = -1;        ///< the landmark's label: the majority barcode of its readings
+  bool wrong = false;             ///< an association (not started) whose barcode differs from the label
 };
 
 struct MrclamSlamResult {
@@ -168,6 +184,9 @@ struct MrclamSlamResult {
   double median_nis_running_right = 0.0;
   double median_nis_running_wrong = 0.0;
   long wrong_associations = 0;
+  /// Every landmark reading in time order, as the result's association (the best
+  /// hypothesis's, for multiple hypotheses) labelled it; empty for known association.
+  std::vector<MrclamAssociationRecord> association_log;
   /// Landmarks in the final map whose label another landmark of the map already has.
   long duplicate_landmarks = 0;
   /// Multiple-hypothesis association: -2 log likelihood of the beam's best hypothesis

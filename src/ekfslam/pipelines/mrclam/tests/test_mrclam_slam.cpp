@@ -359,6 +359,45 @@ TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
   }
 }
 
+// Hypothesis merging and the correlated-error likelihood (off by default), JCBB on
+// robot 1, where the shipped beam loses the right hypothesis. Measured: the barcode
+// hypothesis is 361.5 cheaper than the shipped beam's best (its 50 hypotheses span
+// ~5 units, so a new landmark that costs ~20 up front is pruned at once); with merging at
+// 0.02 and the correlated likelihood it is 38 cheaper, the wrong fraction falls from
+// 9.6 % to 3.0 % and no barcode has two landmarks (3 before). Bounds: those figures
+// with a margin. The association log must account for every counted association.
+TEST(MrclamMultiHypothesis, MergingKeepsTheRightHypothesisOnRobot1) {
+  constexpr int kRobot = 1;
+  const RobotFigures& known = shipped()[kRobot - 1];
+  MrclamSlamOptions options;
+  options.association = MrclamAssociation::kJcbb;
+  options.score_barcode_hypothesis = true;
+  const UnknownRun shipped_beam = run_unknown(kRobot, known, options);
+  options.hypothesis_merge_distance = 0.02;
+  options.hypothesis_correlated_likelihood = true;
+  const UnknownRun merged = run_unknown(kRobot, known, options);
+  for (const UnknownRun* run : {&shipped_beam, &merged}) {
+    const MrclamSlamResult& r = run->result;
+    std::printf("robot %d jcbb%s: %.2f %% wrong, ratio %.2f, %ld duplicates, barcodes - best %.1f\n", kRobot,
+                run == &merged ? " merged, correlated" : "", 100.0 * run->wrong, run->ratio, r.duplicate_landmarks,
+                r.barcode_hypothesis_cost - r.best_hypothesis_cost);
+    long associations = 0, wrong = 0;
+    for (const MrclamAssociationRecord& record : r.association_log) {
+      associations += record.started_landmark ? 0 : 1;
+      wrong += record.wrong ? 1 : 0;
+    }
+    EXPECT_EQ(associations, r.associated_readings);
+    EXPECT_EQ(wrong, r.wrong_associations);
+    EXPECT_EQ(static_cast<long>(r.association_log.size()), r.readings);
+  }
+  EXPECT_LT(shipped_beam.result.barcode_hypothesis_cost - shipped_beam.result.best_hypothesis_cost, -200.0);
+  EXPECT_GT(merged.result.barcode_hypothesis_cost - merged.result.best_hypothesis_cost, -120.0);
+  EXPECT_LE(merged.wrong, 0.05);
+  EXPECT_LT(merged.wrong, shipped_beam.wrong - 0.03);
+  EXPECT_LE(merged.result.duplicate_landmarks, 1);
+  EXPECT_LE(merged.ratio, 1.2);
+}
+
 // The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
 // 5 only. Measured: 5.1 % wrong, aligned ATE 0.167 m against 0.166 m known (ratio 1.00).
 TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
