@@ -264,12 +264,39 @@ PlanarPoseInterpolator::PlanarPoseInterpolator(std::vector<MrclamPose> samples, 
           fmt::format("PlanarPoseInterpolator: sample {} goes back in time", i));
     }
   }
+  const std::size_t buckets = samples_.size();
+  const double span = end_time() - start_time();
+  const double per_second = static_cast<double>(buckets) / span;
+  if (span > 0.0 && std::isfinite(span) && std::isfinite(per_second)) {
+    buckets_per_second_ = per_second;
+  }
+  bucket_first_.assign(buckets + 1, samples_.size());
+  std::size_t next_bucket = 0;
+  for (std::size_t i = 0; i < samples_.size(); ++i) {
+    const std::size_t bucket = bucket_of(samples_[i].time);
+    while (next_bucket <= bucket) bucket_first_[next_bucket++] = i;
+  }
+}
+
+std::size_t PlanarPoseInterpolator::bucket_of(double time) const {
+  // A rounded subtraction, a rounded product by a positive constant, truncation of a
+  // non-negative value and a clamp: each is monotone, so the cell never decreases with time.
+  if (buckets_per_second_ == 0.0) return 0;
+  const std::size_t last = bucket_first_.size() - 2;
+  const double cell = (time - start_time()) * buckets_per_second_;
+  return cell < static_cast<double>(last) ? static_cast<std::size_t>(cell) : last;
 }
 
 std::optional<Eigen::Vector3d> PlanarPoseInterpolator::at(double time) const {
   if (!(time >= start_time() && time <= end_time())) return std::nullopt;  // also NaN
-  // First sample after `time`; the one before it is at or before `time`.
-  const auto after = std::upper_bound(samples_.begin(), samples_.end(), time,
+  // First sample after `time`; the one before it is at or before `time`. Samples in
+  // earlier cells are before `time` and samples in later cells after it (bucket_of is
+  // monotone), so that sample lies in [first of this cell, first of the next cell]: the
+  // same one a search over all samples finds.
+  const std::size_t bucket = bucket_of(time);
+  const auto first = samples_.begin() + static_cast<std::ptrdiff_t>(bucket_first_[bucket]);
+  const auto last = samples_.begin() + static_cast<std::ptrdiff_t>(bucket_first_[bucket + 1]);
+  const auto after = std::upper_bound(first, last, time,
                                       [](double t, const MrclamPose& s) { return t < s.time; });
   const MrclamPose& before = *(after - 1);
   const auto wrapped = [](const Eigen::Vector3d& p) {

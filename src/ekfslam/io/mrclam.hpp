@@ -164,7 +164,9 @@ class PlanarPoseInterpolator {
                                   double max_gap = std::numeric_limits<double>::infinity());
 
   /// The pose at `time`, or nullopt outside [start_time(), end_time()] or inside a
-  /// gap longer than max_gap. At a repeated timestamp the later sample wins.
+  /// gap longer than max_gap. At a repeated timestamp the later sample wins. O(1) for
+  /// evenly spaced samples (a uniform time grid narrows the search), any query order.
+  /// The object is immutable after construction: concurrent const calls are safe.
   std::optional<Eigen::Vector3d> at(double time) const;
 
   double start_time() const { return samples_.front().time; }
@@ -172,8 +174,15 @@ class PlanarPoseInterpolator {
   const std::vector<MrclamPose>& samples() const { return samples_; }
 
  private:
+  /// The grid cell of a time in [start_time(), end_time()]; never decreases with time.
+  std::size_t bucket_of(double time) const;
+
   std::vector<MrclamPose> samples_;
   double max_gap_;
+  // Uniform grid over [start_time(), end_time()], one cell per sample: bucket_first_[b]
+  // is the first sample whose cell is >= b (bucket_first_.back() = samples_.size()).
+  double buckets_per_second_ = 0.0;  ///< 0: a single cell (no time span)
+  std::vector<std::size_t> bucket_first_;
 };
 
 }  // namespace ekfslam

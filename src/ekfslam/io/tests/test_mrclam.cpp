@@ -6,7 +6,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -342,6 +344,80 @@ TEST(PlanarPoseInterpolator, GapsAndRepeatedTimes) {
   EXPECT_THROW(PlanarPoseInterpolator({{1.0, {0, 0, 0}}}, 0.0), std::invalid_argument);
 }
 
+// PlanarPoseInterpolator::at as it was before its time grid: a binary search over all
+// samples. The grid must give the same bits.
+std::optional<Eigen::Vector3d> reference_at(const std::vector<MrclamPose>& samples, double max_gap,
+                                            double time) {
+  if (!(time >= samples.front().time && time <= samples.back().time)) return std::nullopt;
+  const auto after = std::upper_bound(samples.begin(), samples.end(), time,
+                                      [](double t, const MrclamPose& s) { return t < s.time; });
+  const MrclamPose& before = *(after - 1);
+  if (before.time == time || after == samples.end()) {
+    return Eigen::Vector3d(before.pose(0), before.pose(1), wrap_angle(before.pose(2)));
+  }
+  const double span = after->time - before.time;
+  if (span > max_gap) return std::nullopt;
+  const double s = (time - before.time) / span;
+  const Eigen::Vector3d& a = before.pose;
+  const Eigen::Vector3d& b = after->pose;
+  return Eigen::Vector3d(a(0) + s * (b(0) - a(0)), a(1) + s * (b(1) - a(1)),
+                         wrap_angle(a(2) + s * wrap_angle(b(2) - a(2))));
+}
+
+// Same optional, same bits in every coordinate.
+void expect_same_as_reference(const PlanarPoseInterpolator& path, double max_gap, double time) {
+  const auto expected = reference_at(path.samples(), max_gap, time);
+  const auto actual = path.at(time);
+  ASSERT_EQ(actual.has_value(), expected.has_value()) << "time " << time;
+  if (!expected) return;
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_EQ(std::bit_cast<std::uint64_t>((*actual)(i)),
+              std::bit_cast<std::uint64_t>((*expected)(i)))
+        << "time " << time << ", coordinate " << i;
+  }
+}
+
+// Irregular spacing, bursts of repeated times, long gaps and a tiny span, queried in
+// random order, at the samples, next to them and outside: the same answers as a
+// search over all samples.
+TEST(PlanarPoseInterpolator, TimeGridGivesTheSameAnswersAsAFullSearch) {
+  std::mt19937_64 rng(4242);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (const double start : {0.0, 1248443999.123, -7.5}) {
+    for (const double tiny_span : {0.0, 1e-9}) {
+      std::vector<MrclamPose> samples;
+      double t = start;
+      for (int i = 0; i < 3000; ++i) {
+        const double u = unit(rng);
+        if (tiny_span > 0.0) {
+          t += tiny_span * u;
+        } else if (u < 0.1) {
+          // repeated time
+        } else if (u < 0.12) {
+          t += 5.0 * unit(rng);  // Vicon gap
+        } else {
+          t += 0.001 + 0.02 * unit(rng);
+        }
+        samples.push_back({t, {unit(rng), unit(rng), 8.0 * unit(rng) - 4.0}});
+      }
+      const double max_gap = tiny_span > 0.0 ? 1.0 : 0.5;
+      const PlanarPoseInterpolator path(samples, max_gap);
+      std::vector<double> times;
+      for (const MrclamPose& sample : samples) {
+        times.push_back(sample.time);
+        times.push_back(std::nextafter(sample.time, -std::numeric_limits<double>::infinity()));
+        times.push_back(std::nextafter(sample.time, std::numeric_limits<double>::infinity()));
+      }
+      const double span = path.end_time() - path.start_time();
+      for (int i = 0; i < 3000; ++i) {
+        times.push_back(path.start_time() + span * (1.2 * unit(rng) - 0.1));
+      }
+      std::shuffle(times.begin(), times.end(), rng);
+      for (double time : times) expect_same_as_reference(path, max_gap, time);
+    }
+  }
+}
+
 // ---- The real Dataset6 -------------------------------------------------------------
 
 struct RobotFigures {
@@ -481,6 +557,13 @@ TEST(MrclamDataset6, GroundTruthInterpolatesAcrossTheWholeRun) {
     if (const auto pose = truth.at(t)) {
       ASSERT_GT(pose->z(), -kPi);
       ASSERT_LE(pose->z(), kPi);
+    }
+  }
+  // The time grid answers as a search over all samples does, at every event of every robot.
+  for (int k = 1; k <= kMrclamRobotCount; ++k) {
+    const PlanarPoseInterpolator path(d.robot(k).groundtruth, 0.25);
+    for (const MrclamEvent& e : mrclam_event_stream(d, k).events) {
+      expect_same_as_reference(path, 0.25, e.time);
     }
   }
 }
