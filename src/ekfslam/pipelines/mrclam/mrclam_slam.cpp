@@ -557,10 +557,20 @@ constexpr LandmarkId kNewLandmarkBase = 0;  // new landmarks get ids 0, 1, 2, ..
 // (copying a hypothesis copies a pointer, not the history).
 struct AssociationLogNode {
   std::vector<MrclamAssociationRecord> image;
-  std::shared_ptr<const AssociationLogNode> previous;
+  std::shared_ptr<AssociationLogNode> previous;
+
+  AssociationLogNode() = default;
+  AssociationLogNode(const AssociationLogNode&) = delete;
+  AssociationLogNode& operator=(const AssociationLogNode&) = delete;
+  // Unlinks the nodes only this one holds in a loop: the default destructor would
+  // recurse once per image and could overflow the stack on a long run.
+  ~AssociationLogNode() {
+    std::shared_ptr<AssociationLogNode> node = std::move(previous);
+    while (node && node.use_count() == 1) node = std::move(node->previous);
+  }
 };
 
-std::vector<MrclamAssociationRecord> flatten(std::shared_ptr<const AssociationLogNode> node) {
+std::vector<MrclamAssociationRecord> flatten(const std::shared_ptr<AssociationLogNode>& node) {
   std::vector<const AssociationLogNode*> nodes;
   for (const AssociationLogNode* n = node.get(); n != nullptr; n = n->previous.get()) nodes.push_back(n);
   std::vector<MrclamAssociationRecord> log;
@@ -578,7 +588,7 @@ struct Hypothesis {
   std::map<int, LandmarkId> landmark_of_subject;          // barcode-following hypothesis only
   LandmarkId next_id = kNewLandmarkBase;
   double cost = 0.0;
-  std::shared_ptr<const AssociationLogNode> log;
+  std::shared_ptr<AssociationLogNode> log;
 };
 
 struct HypothesisSearch {

@@ -150,7 +150,9 @@ struct MrclamAssociationRecord {
   double time = 0.0;
   int subject = 0;          ///< the reading's barcode subject (ground truth, not used by the filter)
   LandmarkId landmark = 0;  ///< the filter landmark it went to
-  bool started_landmark = false;  ///< it founded `landmark` (not an association)
+  /// Not an association: it founded `landmark` (or, single filter, joined it while
+  /// the landmark was still tentative).
+  bool started_landmark = false;
   int landmark_label = -1;        ///< the landmark's label: the majority barcode of its readings
   bool wrong = false;             ///< an association (not started) whose barcode differs from the label
 };
