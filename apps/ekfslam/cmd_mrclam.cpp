@@ -32,9 +32,10 @@ struct MrclamOptions {
   bool seed_surveyed_map = false;
   int hypotheses = 50;
   int hypothesis_branching = 3;
-  double new_landmark_cost = 30.0;
-  double merge_distance = 0.0;
+  double new_landmark_cost = 50.0;
+  double merge_distance = 0.01;
   bool correlated_likelihood = false;
+  bool joint_likelihood = true;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -72,6 +73,7 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.new_landmark_cost = options.new_landmark_cost;
   slam.hypothesis_merge_distance = options.merge_distance;
   slam.hypothesis_correlated_likelihood = options.correlated_likelihood;
+  slam.hypothesis_joint_likelihood = options.joint_likelihood;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -383,6 +385,10 @@ void register_mrclam_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("--correlated-likelihood", options->correlated_likelihood,
                 "Unknown association (--hypotheses): score pairings with the correlated-error noise the update uses");
+  cmd->add_flag("--joint-likelihood,!--no-joint-likelihood", options->joint_likelihood,
+                "Unknown association (--hypotheses): score a scan's pairings jointly (the shared pose error counted "
+                "once), re-ranking three times as many proposals (default on; --no-joint-likelihood sums one-reading "
+                "terms, the scoring before stop 14)");
   cmd->add_flag("--score-barcode-hypothesis", options->score_barcode_hypothesis,
                 "Unknown association (--hypotheses), diagnostic: also score the hypothesis that follows the "
                 "barcodes (summary.json: barcode_hypothesis_cost against best_hypothesis_cost)");

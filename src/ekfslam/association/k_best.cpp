@@ -5,6 +5,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <fmt/format.h>
 
@@ -98,6 +99,54 @@ std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& tab
   };
   if (keep > 0) search(search, 0, 0.0);
   return best;
+}
+
+double joint_association_cost(const EkfSlam& filter, const CompatibilityTable& table, const Association& association,
+                              const std::vector<std::vector<double>>& pairing_costs,
+                              const std::vector<double>& no_landmark_cost, double distance_cap,
+                              const std::function<Eigen::MatrixXd(std::size_t, const Candidate&)>& extra_noise) {
+  const std::size_t n = table.reading_count();
+  if (no_landmark_cost.size() != n || pairing_costs.size() != n || association.candidate_of_reading.size() != n ||
+      association.landmark_of_reading.size() != n) {
+    throw std::invalid_argument(fmt::format(
+        "joint_association_cost: {} no-landmark costs, {} pairing costs and an association of {} for {} readings",
+        no_landmark_cost.size(), pairing_costs.size(), association.candidate_of_reading.size(), n));
+  }
+  double cost = 0.0;
+  Association inside = association;
+  for (std::size_t k = 0; k < n; ++k) {
+    const int c = association.candidate_of_reading[k];
+    if (c < 0) {
+      cost += no_landmark_cost[k];
+      continue;
+    }
+    if (static_cast<std::size_t>(c) >= pairing_costs[k].size()) {
+      throw std::invalid_argument(fmt::format("joint_association_cost: reading {} has {} pairing costs, candidate {}",
+                                              k, pairing_costs[k].size(), c));
+    }
+    if (association.chosen(table, k).distance_squared > distance_cap) {
+      cost += pairing_costs[k][static_cast<std::size_t>(c)];
+      inside.landmark_of_reading[k] = kNoLandmark;
+      inside.candidate_of_reading[k] = -1;
+      --inside.pairings;
+    }
+  }
+  if (inside.pairings <= 0) return cost;
+  const LinearizedObservation joint = stack_pairings(table, inside);
+  Eigen::MatrixXd S = filter.innovation_covariance(joint);
+  if (extra_noise) {
+    Eigen::Index row = 0;
+    for (std::size_t k = 0; k < n; ++k) {
+      if (inside.candidate_of_reading[k] < 0) continue;
+      const Candidate& chosen = inside.chosen(table, k);
+      const Eigen::Index dof = chosen.observation.innovation.size();
+      S.block(row, row, dof, dof) += extra_noise(k, chosen);
+      row += dof;
+    }
+  }
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(S);
+  const Eigen::VectorXd& v = joint.innovation;
+  return cost + v.dot(ldlt.solve(v)) + ldlt.vectorD().array().log().sum();
 }
 
 }  // namespace ekfslam::association

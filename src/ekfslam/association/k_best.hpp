@@ -48,4 +48,19 @@ std::vector<ScoredAssociation> k_best_associations(const CompatibilityTable& tab
                                                    const std::function<bool(const Association&)>& accept = {},
                                                    std::size_t max_leaves = 200000);
 
+/// -2 log likelihood of a whole association, up to a constant, with its pairings
+/// inside `distance_cap` scored jointly: v^T S^-1 v + ln det S of their stacked
+/// innovation (stack_pairings; S with the cross-covariances through the shared pose).
+/// Pairings beyond the cap cost their `pairing_costs` entry, unpaired readings their
+/// `no_landmark_cost`. Summing one-reading costs counts a shared pose error once per
+/// reading, so two readings of neighbours with their labels swapped (innovations in
+/// opposite directions) score about like the right labels under a common pose offset;
+/// jointly the swap costs more. Without cross-covariances the two are equal.
+/// `extra_noise`, if given, is added to reading k's diagonal block of S (e.g. a
+/// correlated-error inflation). Throws std::invalid_argument on mismatched sizes.
+double joint_association_cost(const EkfSlam& filter, const CompatibilityTable& table, const Association& association,
+                              const std::vector<std::vector<double>>& pairing_costs,
+                              const std::vector<double>& no_landmark_cost, double distance_cap,
+                              const std::function<Eigen::MatrixXd(std::size_t reading, const Candidate&)>& extra_noise = {});
+
 }  // namespace ekfslam::association

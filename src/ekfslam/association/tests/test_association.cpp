@@ -4,6 +4,9 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -609,6 +612,106 @@ TEST(KBestAssociations, CheapestFirstOneToOneAndCapped) {
   EXPECT_NEAR(own[0].cost, -10.0 + 10.0 + cap + 2.0, 1e-12);
   EXPECT_THROW(association::k_best_associations(table, {{1.0}, {0.5}, {1.0}}, no_landmark, 1), std::invalid_argument);
   EXPECT_THROW(association::k_best_associations(table, {{1.0, 2.0}}, no_landmark, 1), std::invalid_argument);
+}
+
+// The joint likelihood of a scan's assignment: the stacked innovation's own Gaussian,
+// so a pose error shared by the readings counts once. Checked against a hand-stacked
+// computation, against the one-reading sum when nothing is shared, and on two close
+// landmarks seen from a shifted pose, where it tells a swap from a common offset.
+TEST(JointAssociationCost, StackedGaussianSharedPoseErrorCountsOnce) {
+  using namespace association;
+  const auto assignment = [](const CompatibilityTable& table, const std::vector<LandmarkId>& ids) {
+    Association a = empty_association(table);
+    for (std::size_t k = 0; k < ids.size(); ++k) {
+      for (std::size_t c = 0; c < table.candidates[k].size(); ++c) {
+        if (table.candidates[k][c].landmark != ids[k]) continue;
+        a.landmark_of_reading[k] = ids[k];
+        a.candidate_of_reading[k] = static_cast<int>(c);
+        ++a.pairings;
+      }
+    }
+    return a;
+  };
+  const auto one_reading_costs = [](const CompatibilityTable& table, double cap) {
+    std::vector<std::vector<double>> costs(table.reading_count());
+    for (std::size_t k = 0; k < table.reading_count(); ++k) {
+      for (const Candidate& c : table.candidates[k]) costs[k].push_back(pairing_cost(c.distance_squared, c.S, cap));
+    }
+    return costs;
+  };
+  const auto one_reading_sum = [](const CompatibilityTable& table, const Association& a,
+                                  const std::vector<std::vector<double>>& costs) {
+    double sum = 0.0;
+    for (std::size_t k = 0; k < table.reading_count(); ++k) sum += costs[k][static_cast<std::size_t>(a.candidate_of_reading[k])];
+    return sum;
+  };
+  const double cap = 1e9;
+  // A landmark 0.4 m beside another at 10 m; the estimate is 0.2 m off across the line
+  // of sight, within its 0.3 m sigma.
+  Scene scene(Vector3d(0, 0, 0), Vector3d(0.3, 0.3, 0.01));
+  scene.add_landmark(1, Vector2d(10, 0.0), 0.02);
+  scene.add_landmark(2, Vector2d(10, 0.4), 0.02);
+  const Vector3d truth(0, -0.2, 0);
+  scene.read(truth, Vector2d(10, 0.0));
+  scene.read(truth, Vector2d(10, 0.4));
+  CompatibilityOptions options;
+  options.gate_probability = 1.0 - 1e-12;
+  const CompatibilityTable table = scene.table(options);
+  ASSERT_EQ(table.candidates[0].size(), 2U);
+  ASSERT_EQ(table.candidates[1].size(), 2U);
+  const auto costs = one_reading_costs(table, cap);
+  const std::vector<double> no_landmark(2, 100.0);
+  const Association right = assignment(table, {1, 2});
+  const Association swapped = assignment(table, {2, 1});
+  const double joint_right = joint_association_cost(scene.filter, table, right, costs, no_landmark, cap);
+  const double joint_swapped = joint_association_cost(scene.filter, table, swapped, costs, no_landmark, cap);
+  // By hand: the stacked observation's Gaussian.
+  const LinearizedObservation stacked = stack_pairings(table, right);
+  const MatrixXd S = scene.filter.innovation_covariance(stacked);
+  EXPECT_NEAR(joint_right, stacked.innovation.dot(S.ldlt().solve(stacked.innovation)) + std::log(S.determinant()), 1e-9);
+  // Both readings say "0.2 m to the left": once jointly, twice summed. The swap's
+  // opposite innovations are not a common offset, so jointly it costs more than
+  // summed; the joint preference for the right labels is the larger.
+  const double sum_right = one_reading_sum(table, right, costs);
+  const double sum_swapped = one_reading_sum(table, swapped, costs);
+  EXPECT_LT(joint_right, joint_swapped);
+  EXPECT_GT(joint_swapped - joint_right, sum_swapped - sum_right + 1.0);
+  std::printf("right / swapped: joint %.2f / %.2f, one-reading sum %.2f / %.2f\n", joint_right, joint_swapped,
+              sum_right, sum_swapped);
+  // One reading unpaired: its no-landmark cost plus the other's own Gaussian.
+  Association one = right;
+  one.landmark_of_reading[1] = kNoLandmark;
+  one.candidate_of_reading[1] = -1;
+  one.pairings = 1;
+  EXPECT_NEAR(joint_association_cost(scene.filter, table, one, costs, no_landmark, cap), 100.0 + costs[0][static_cast<std::size_t>(right.candidate_of_reading[0])], 1e-9);
+  // Beyond the cap a pairing keeps its one-reading cost.
+  const double tiny_cap = 1e-6;
+  const auto capped = one_reading_costs(table, tiny_cap);
+  EXPECT_NEAR(joint_association_cost(scene.filter, table, right, capped, no_landmark, tiny_cap),
+              one_reading_sum(table, right, capped), 1e-9);
+  // An added noise block enters S.
+  const auto extra = [](std::size_t, const Candidate&) -> MatrixXd { return Matrix2d::Identity() * 0.01; };
+  MatrixXd S_extra = S;
+  S_extra += MatrixXd::Identity(4, 4) * 0.01;
+  EXPECT_NEAR(joint_association_cost(scene.filter, table, right, costs, no_landmark, cap, extra),
+              stacked.innovation.dot(S_extra.ldlt().solve(stacked.innovation)) + std::log(S_extra.determinant()), 1e-9);
+
+  // Nothing shared (a pose known exactly, independent landmarks): the joint cost is the sum.
+  Scene independent(Vector3d(0, 0, 0), Vector3d(0, 0, 0));
+  independent.add_landmark(1, Vector2d(10, 0.0), 0.02);
+  independent.add_landmark(2, Vector2d(10, 0.4), 0.02);
+  independent.read(truth, Vector2d(10, 0.0));
+  independent.read(truth, Vector2d(10, 0.4));
+  const CompatibilityTable table2 = independent.table(options);
+  const auto costs2 = one_reading_costs(table2, cap);
+  const Association right2 = assignment(table2, {1, 2});
+  ASSERT_EQ(right2.pairings, 2);
+  EXPECT_NEAR(joint_association_cost(independent.filter, table2, right2, costs2, no_landmark, cap),
+              one_reading_sum(table2, right2, costs2), 1e-6);
+  // Bad input.
+  EXPECT_THROW(joint_association_cost(scene.filter, table, right, costs, {1.0}, cap), std::invalid_argument);
+  EXPECT_THROW(joint_association_cost(scene.filter, table, right, std::vector<std::vector<double>>(2), no_landmark, cap),
+               std::invalid_argument);
 }
 
 }  // namespace

@@ -601,6 +601,7 @@ struct HypothesisSearch {
   double joint_probability;
   double merge_distance;        // children whose states differ by at most this are merged; 0: never
   bool correlated_likelihood;   // pairing costs with the updater's correlated-error noise
+  bool joint_likelihood;        // a scan's pairings inside the gate scored jointly
 };
 
 association::CompatibilityTable hypothesis_table(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
@@ -655,6 +656,23 @@ std::vector<double> new_landmark_costs(const RangeBearingSlam& slam, const std::
   return cost;
 }
 
+// The joint likelihood of an assignment (association::joint_association_cost), with the
+// correlated-error inflation of the pairings' noise when that likelihood is on.
+double joint_assignment_cost(const EkfSlam& filter, const association::CompatibilityTable& table,
+                             const association::Association& a, const std::vector<std::vector<double>>& pairing_cost,
+                             const std::vector<double>& new_cost, const KnownAssociationUpdater& updater, double time,
+                             const HypothesisSearch& search) {
+  std::function<Eigen::MatrixXd(std::size_t, const association::Candidate&)> extra;
+  if (search.correlated_likelihood) {
+    extra = [&](std::size_t, const association::Candidate& c) -> Eigen::MatrixXd {
+      const Eigen::Vector2d scale = updater.correlated_noise_scale(c.landmark, time);
+      return Eigen::Vector2d(c.observation.R(0, 0) * (scale.x() - 1.0), c.observation.R(1, 1) * (scale.y() - 1.0))
+          .asDiagonal();
+    };
+  }
+  return association::joint_association_cost(filter, table, a, pairing_cost, new_cost, search.distance_cap, extra);
+}
+
 // Applies one assignment to a copy of the parent (ids: mapped landmark, or < 0 for new).
 std::unique_ptr<Hypothesis> apply_assignment(const Hypothesis& parent, double cost, double time,
                                              const std::vector<Eigen::Vector2d>& z, const std::vector<int>& subjects,
@@ -706,9 +724,22 @@ void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, doubl
         return inside.pairings < 2 || association::jointly_compatible(slam.filter(), table, inside, search.joint_probability);
       };
     }
-    for (auto& a : association::k_best_associations(table, pairing_costs(table, hypotheses[p]->updater, time, search),
-                                                     new_landmark_costs(slam, z, search),
-                                                     static_cast<std::size_t>(search.branching), accept)) {
+    const std::vector<std::vector<double>> pairing_cost = pairing_costs(table, hypotheses[p]->updater, time, search);
+    const std::vector<double> new_cost = new_landmark_costs(slam, z, search);
+    // Joint likelihood: the one-reading ranking proposes three times as many, the joint
+    // cost re-ranks them.
+    const std::size_t proposals = static_cast<std::size_t>(search.branching) * (search.joint_likelihood ? 3 : 1);
+    std::vector<association::ScoredAssociation> best =
+        association::k_best_associations(table, pairing_cost, new_cost, proposals, accept);
+    if (search.joint_likelihood) {
+      for (auto& a : best) {
+        a.cost = joint_assignment_cost(slam.filter(), table, a.association, pairing_cost, new_cost,
+                                       hypotheses[p]->updater, time, search);
+      }
+      std::stable_sort(best.begin(), best.end(), [](const auto& x, const auto& y) { return x.cost < y.cost; });
+      if (best.size() > static_cast<std::size_t>(search.branching)) best.resize(static_cast<std::size_t>(search.branching));
+    }
+    for (auto& a : best) {
       children.push_back({hypotheses[p]->cost + a.cost, p, std::move(a.association.landmark_of_reading)});
     }
   }
@@ -748,6 +779,9 @@ void step_barcode_hypothesis(std::unique_ptr<Hypothesis>& h, double time, const 
   const std::vector<double> new_cost = new_landmark_costs(h->slam, z, search);
   std::vector<LandmarkId> ids;
   double cost = h->cost;
+  // Joint likelihood: the pairings found among the candidates are scored together.
+  association::Association joint = association::empty_association(table);
+  double joint_part = 0.0;  // their one-reading costs, replaced by the joint cost
   for (std::size_t k = 0; k < z.size(); ++k) {
     const auto it = h->landmark_of_subject.find(subjects[k]);
     if (it != h->landmark_of_subject.end() && !h->slam.filter().has_landmark(it->second)) {
@@ -767,13 +801,23 @@ void step_barcode_hypothesis(std::unique_ptr<Hypothesis>& h, double time, const 
     const auto c = std::find_if(candidates.begin(), candidates.end(),
                                 [&](const association::Candidate& x) { return x.landmark == it->second; });
     if (c != candidates.end()) {
-      cost += pairing_cost[k][static_cast<std::size_t>(c - candidates.begin())];
+      const auto index = static_cast<std::size_t>(c - candidates.begin());
+      cost += pairing_cost[k][index];
+      joint_part += pairing_cost[k][index];
+      joint.landmark_of_reading[k] = it->second;
+      joint.candidate_of_reading[k] = static_cast<int>(index);
+      ++joint.pairings;
     } else {
       // Not among the few nearest: it costs at least the cap.
       const LinearizedObservation obs = h->slam.linearize(it->second, z[k]);
       cost += association::pairing_cost(search.distance_cap, h->slam.filter().innovation_covariance(obs),
                                         search.distance_cap);
     }
+  }
+  if (search.joint_likelihood && joint.pairings > 0) {
+    const std::vector<double> no_new(z.size(), 0.0);  // the joint association has no new landmarks
+    cost += joint_assignment_cost(h->slam.filter(), table, joint, pairing_cost, no_new, h->updater, time, search) -
+            joint_part;
   }
   h = apply_assignment(*h, cost, time, z, subjects, ids);
 }
@@ -858,7 +902,8 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
                                 options.association == MrclamAssociation::kJcbb,
                                 slam.config().jcbb.joint_probability,
                                 options.hypothesis_merge_distance,
-                                options.hypothesis_correlated_likelihood};
+                                options.hypothesis_correlated_likelihood,
+                                options.hypothesis_joint_likelihood};
   std::vector<std::unique_ptr<Hypothesis>> hypotheses;
   std::unique_ptr<Hypothesis> barcode_hypothesis;
   if (multi) {

@@ -116,13 +116,19 @@ struct MrclamSlamOptions {
   int hypotheses = 50;
   int hypothesis_branching = 3;
   /// -2 log of a new landmark's prior odds against a mapped one, added to ln det R.
-  double new_landmark_cost = 30.0;
+  /// 50 with the joint likelihood (docs/mrclam_slam.md, stop 14: 30, 40 and 50 measured).
+  double new_landmark_cost = 50.0;
   /// Hypothesis merging: a child whose state (pose, map) differs from a cheaper kept one
-  /// by at most this in every element [m, rad] is dropped; 0: never.
-  double hypothesis_merge_distance = 0.0;
+  /// by at most this in every element [m, rad] is dropped; 0: never. 0.01 keeps the beam
+  /// on distinct maps (without it the joint likelihood lost robot 3's map).
+  double hypothesis_merge_distance = 0.01;
   /// The hypotheses' likelihood scores a pairing with the noise the update fuses it
   /// with (correlated errors: one reading's R scaled for the landmark's recent readings).
   bool hypothesis_correlated_likelihood = false;
+  /// A scan's pairings inside the gate are scored jointly (one stacked innovation with
+  /// its full covariance: the pose error they share counts once), not as a sum of
+  /// one-reading terms; the k-best proposals are re-ranked by it. Shipped since stop 14.
+  bool hypothesis_joint_likelihood = true;
   /// Candidates of a reading: landmarks within this chi-square probability; a
   /// pairing's distance counts at most the `gate_probability` quantile (a robust
   /// likelihood: beyond it the updater rejects the reading, no new landmark needed).

@@ -325,11 +325,12 @@ UnknownRun run_unknown(int robot, const RobotFigures& known, MrclamSlamOptions o
 }
 
 // The shipped unknown association: a beam of 50 hypotheses (MrclamSlamOptions::
-// hypotheses). Measured on robot 5: JCBB 4.4 % wrong, aligned ATE 0.138 m (ratio 0.83
-// to known); NN 4.6 %, 0.163 m (0.98); the single filter gets 12.2 % and 22.9 %
+// hypotheses) scored by the joint likelihood, merged at 0.01. Measured on robot 5: JCBB
+// and NN 3.84 % wrong, aligned ATE 0.135 m (ratio 0.81 to known), one duplicate; the
+// one-reading scoring of stop 12 got 4.4 % / 4.6 %, the single filter 12.2 % and 22.9 %
 // (below). The ATE bound is the 20 %; the wrong-fraction bound is the measured
-// figure plus a margin, far above the 1 % (see docs/mrclam_slam.md). The
-// barcode-following hypothesis, scored alike, is dearer than the beam's best (+312):
+// figure plus a margin, above the 1 % (see docs/mrclam_slam.md). The
+// barcode-following hypothesis, scored alike, is dearer than the beam's best (+42):
 // on this robot the likelihood itself prefers a slightly wrong map, so a wider beam
 // cannot reach it.
 // Release only (label heavy: ~12 min under the sanitizers); SmallBeamOnRobot5 runs the
@@ -349,37 +350,43 @@ TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
                 kRobot, to_string(method).c_str(), options.hypotheses, 100.0 * wrong, result.associated_readings,
                 metrics.ate_aligned_rmse, known.slam.ate_aligned_rmse, ratio, result.landmarks.size(),
                 result.duplicate_landmarks, result.best_hypothesis_cost, result.barcode_hypothesis_cost);
-    EXPECT_LE(wrong, 0.07);
+    EXPECT_LE(wrong, 0.05);
     EXPECT_LE(ratio, 1.2);
     EXPECT_GE(static_cast<long>(result.landmarks.size()) - result.duplicate_landmarks, 14);
-    EXPECT_LE(result.duplicate_landmarks, 3);
+    EXPECT_LE(result.duplicate_landmarks, 2);
     if (method == MrclamAssociation::kJcbb) {
       EXPECT_GT(result.barcode_hypothesis_cost, result.best_hypothesis_cost);
     }
   }
 }
 
-// Hypothesis merging and the correlated-error likelihood (off by default), JCBB on
-// robot 1, where the shipped beam loses the right hypothesis. Measured: the barcode
-// hypothesis is 361.5 cheaper than the shipped beam's best (its 50 hypotheses span
-// ~5 units, so a new landmark that costs ~20 up front is pruned at once); with merging at
-// 0.02 and the correlated likelihood it is 38 cheaper, the wrong fraction falls from
-// 9.6 % to 3.0 % and no barcode has two landmarks (3 before). Bounds: those figures
-// with a margin. The association log must account for every counted association.
-TEST(MrclamMultiHypothesis, MergingKeepsTheRightHypothesisOnRobot1) {
+// The shipped scoring against the one-reading scoring of stop 12, and merging with the
+// correlated-error likelihood (off by default) on top of the latter, JCBB on robot 1,
+// where the one-reading beam loses the right hypothesis. Measured:
+//   one-reading sum, no merging (stop 12):  9.63 % wrong, 3 duplicates, barcodes - best -361.5
+//   + merging 0.02 and correlated errors:   3.03 %, 0 duplicates, -38.3
+//   shipped (joint, merging 0.01, cost 50): 3.55 %, 0 duplicates, -163.8, ATE ratio 1.10
+// Bounds: those figures with a margin. The association log must account for every
+// counted association.
+TEST(MrclamMultiHypothesis, JointLikelihoodAndMergingOnRobot1) {
   constexpr int kRobot = 1;
   const RobotFigures& known = shipped()[kRobot - 1];
   MrclamSlamOptions options;
   options.association = MrclamAssociation::kJcbb;
   options.score_barcode_hypothesis = true;
   const UnknownRun shipped_beam = run_unknown(kRobot, known, options);
+  options.hypothesis_joint_likelihood = false;
+  options.hypothesis_merge_distance = 0.0;
+  options.new_landmark_cost = 30.0;
+  const UnknownRun one_reading = run_unknown(kRobot, known, options);
   options.hypothesis_merge_distance = 0.02;
   options.hypothesis_correlated_likelihood = true;
   const UnknownRun merged = run_unknown(kRobot, known, options);
-  for (const UnknownRun* run : {&shipped_beam, &merged}) {
+  for (const UnknownRun* run : {&shipped_beam, &one_reading, &merged}) {
     const MrclamSlamResult& r = run->result;
     std::printf("robot %d jcbb%s: %.2f %% wrong, ratio %.2f, %ld duplicates, barcodes - best %.1f\n", kRobot,
-                run == &merged ? " merged, correlated" : "", 100.0 * run->wrong, run->ratio, r.duplicate_landmarks,
+                run == &merged ? " one-reading, merged, correlated" : run == &one_reading ? " one-reading" : " shipped",
+                100.0 * run->wrong, run->ratio, r.duplicate_landmarks,
                 r.barcode_hypothesis_cost - r.best_hypothesis_cost);
     long associations = 0, wrong = 0;
     for (const MrclamAssociationRecord& record : r.association_log) {
@@ -390,16 +397,21 @@ TEST(MrclamMultiHypothesis, MergingKeepsTheRightHypothesisOnRobot1) {
     EXPECT_EQ(wrong, r.wrong_associations);
     EXPECT_EQ(static_cast<long>(r.association_log.size()), r.readings);
   }
-  EXPECT_LT(shipped_beam.result.barcode_hypothesis_cost - shipped_beam.result.best_hypothesis_cost, -200.0);
+  EXPECT_LT(one_reading.result.barcode_hypothesis_cost - one_reading.result.best_hypothesis_cost, -200.0);
   EXPECT_GT(merged.result.barcode_hypothesis_cost - merged.result.best_hypothesis_cost, -120.0);
   EXPECT_LE(merged.wrong, 0.05);
-  EXPECT_LT(merged.wrong, shipped_beam.wrong - 0.03);
+  EXPECT_LT(merged.wrong, one_reading.wrong - 0.03);
   EXPECT_LE(merged.result.duplicate_landmarks, 1);
   EXPECT_LE(merged.ratio, 1.2);
+  EXPECT_LE(shipped_beam.wrong, 0.05);
+  EXPECT_LT(shipped_beam.wrong, one_reading.wrong - 0.03);
+  EXPECT_LE(shipped_beam.result.duplicate_landmarks, 1);
+  EXPECT_LE(shipped_beam.ratio, 1.2);
 }
 
 // The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
-// 5 only. Measured: 5.1 % wrong, aligned ATE 0.167 m against 0.166 m known (ratio 1.00).
+// 5 only. Measured: 4.50 % wrong, aligned ATE ratio 0.82 to known (stop 12's one-reading
+// scoring: 5.1 %, 1.00).
 TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   constexpr int kRobot = 5;
   const RobotFigures known = evaluate(kRobot, {}, {}, false);
@@ -409,7 +421,7 @@ TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
   ASSERT_GT(result.associated_readings, 4000);
   std::printf("robot %d jcbb, 4 hypotheses: %.2f %% wrong, aligned ATE ratio %.2f\n", kRobot, 100.0 * wrong, ratio);
-  EXPECT_LE(wrong, 0.08);
+  EXPECT_LE(wrong, 0.07);
   EXPECT_LE(ratio, 1.2);
 }
 
