@@ -36,6 +36,7 @@ struct MrclamOptions {
   double merge_distance = 0.01;
   bool correlated_likelihood = false;
   bool joint_likelihood = true;
+  double abstain_ratio = 0.0;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -48,10 +49,10 @@ struct MrclamOptions {
 // counts as a wrong association (MrclamAssociationRecord).
 void write_association_log(const std::filesystem::path& path, const pipelines::MrclamSlamResult& result) {
   std::ofstream file(path);
-  file << "time,barcode_subject,landmark,landmark_label,started_landmark,wrong\n";
+  file << "time,barcode_subject,landmark,landmark_label,started_landmark,wrong,withheld\n";
   for (const auto& r : result.association_log) {
-    file << fmt::format("{:.3f},{},{},{},{},{}\n", r.time, r.subject, r.landmark, r.landmark_label,
-                        r.started_landmark ? 1 : 0, r.wrong ? 1 : 0);
+    file << fmt::format("{:.3f},{},{},{},{},{},{}\n", r.time, r.subject, r.landmark, r.landmark_label,
+                        r.started_landmark ? 1 : 0, r.wrong ? 1 : 0, r.withheld ? 1 : 0);
   }
 }
 
@@ -74,6 +75,7 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.hypothesis_merge_distance = options.merge_distance;
   slam.hypothesis_correlated_likelihood = options.correlated_likelihood;
   slam.hypothesis_joint_likelihood = options.joint_likelihood;
+  slam.hypothesis_abstain_ratio = options.abstain_ratio;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -389,6 +391,10 @@ void register_mrclam_command(CLI::App& app) {
                 "Unknown association (--hypotheses): score a scan's pairings jointly (the shared pose error counted "
                 "once), re-ranking three times as many proposals (default on; --no-joint-likelihood sums one-reading "
                 "terms, the scoring before stop 14)");
+  cmd->add_option("--abstain-ratio", options->abstain_ratio,
+                  "Unknown association (--hypotheses): hold back a reading when another proposal pairs it with another "
+                  "mapped landmark within this likelihood ratio (0 = off)")
+      ->capture_default_str();
   cmd->add_flag("--score-barcode-hypothesis", options->score_barcode_hypothesis,
                 "Unknown association (--hypotheses), diagnostic: also score the hypothesis that follows the "
                 "barcodes (summary.json: barcode_hypothesis_cost against best_hypothesis_cost)");

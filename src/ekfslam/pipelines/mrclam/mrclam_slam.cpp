@@ -602,6 +602,7 @@ struct HypothesisSearch {
   double merge_distance;        // children whose states differ by at most this are merged; 0: never
   bool correlated_likelihood;   // pairing costs with the updater's correlated-error noise
   bool joint_likelihood;        // a scan's pairings inside the gate scored jointly
+  double abstain_cost;          // -2 ln of the abstention ratio; 0: off
 };
 
 association::CompatibilityTable hypothesis_table(const RangeBearingSlam& slam, const std::vector<Eigen::Vector2d>& z,
@@ -676,13 +677,20 @@ double joint_assignment_cost(const EkfSlam& filter, const association::Compatibi
 // Applies one assignment to a copy of the parent (ids: mapped landmark, or < 0 for new).
 std::unique_ptr<Hypothesis> apply_assignment(const Hypothesis& parent, double cost, double time,
                                              const std::vector<Eigen::Vector2d>& z, const std::vector<int>& subjects,
-                                             const std::vector<LandmarkId>& ids) {
+                                             const std::vector<LandmarkId>& ids, const std::vector<bool>& held = {}) {
   auto h = std::make_unique<Hypothesis>(parent);
   std::vector<RangeBearingReading> paired;
   auto node = std::make_shared<AssociationLogNode>();
   node->previous = parent.log;
   for (std::size_t k = 0; k < z.size(); ++k) {
     const bool is_new = ids[k] == association::kNoLandmark;
+    if (!held.empty() && held[k]) {
+      MrclamAssociationRecord record{time, subjects[k], ids[k], false};
+      record.withheld = true;
+      node->image.push_back(record);
+      ++h->counters.withheld_readings;
+      continue;
+    }
     const LandmarkId id = is_new ? h->next_id++ : ids[k];
     paired.push_back({id, z[k]});
     node->image.push_back({time, subjects[k], id, is_new});
@@ -703,6 +711,7 @@ void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, doubl
     double cost;
     std::size_t parent;
     std::vector<LandmarkId> ids;
+    std::vector<bool> held;
   };
   std::vector<Child> children;
   for (std::size_t p = 0; p < hypotheses.size(); ++p) {
@@ -737,10 +746,26 @@ void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, doubl
                                        hypotheses[p]->updater, time, search);
       }
       std::stable_sort(best.begin(), best.end(), [](const auto& x, const auto& y) { return x.cost < y.cost; });
-      if (best.size() > static_cast<std::size_t>(search.branching)) best.resize(static_cast<std::size_t>(search.branching));
     }
-    for (auto& a : best) {
-      children.push_back({hypotheses[p]->cost + a.cost, p, std::move(a.association.landmark_of_reading)});
+    const std::size_t kept = std::min(best.size(), static_cast<std::size_t>(search.branching));
+    for (std::size_t i = 0; i < kept; ++i) {
+      const auto& a = best[i];
+      std::vector<bool> held;
+      if (search.abstain_cost > 0.0) {
+        // Ambiguous: another proposal gives the reading another mapped landmark at
+        // nearly the same cost. (Counting a new landmark as the other option too was
+        // measured and is worse: robot 2 7.2 % wrong, 8 duplicates.)
+        held.assign(z.size(), false);
+        for (std::size_t k = 0; k < z.size(); ++k) {
+          const LandmarkId mine = a.association.landmark_of_reading[k];
+          if (mine == association::kNoLandmark) continue;
+          for (const auto& b : best) {
+            const LandmarkId other = b.association.landmark_of_reading[k];
+            if (other != association::kNoLandmark && other != mine && b.cost - a.cost < search.abstain_cost) held[k] = true;
+          }
+        }
+      }
+      children.push_back({hypotheses[p]->cost + a.cost, p, a.association.landmark_of_reading, std::move(held)});
     }
   }
   std::sort(children.begin(), children.end(), [](const Child& a, const Child& b) { return a.cost < b.cost; });
@@ -762,7 +787,7 @@ void step_hypotheses(std::vector<std::unique_ptr<Hypothesis>>& hypotheses, doubl
   };
   for (const Child& child : children) {
     if (next.size() >= beam) break;
-    auto h = apply_assignment(*hypotheses[child.parent], child.cost, time, z, subjects, child.ids);
+    auto h = apply_assignment(*hypotheses[child.parent], child.cost, time, z, subjects, child.ids, child.held);
     if (search.merge_distance > 0.0 && duplicate(*h)) continue;
     next.push_back(std::move(h));
   }
@@ -891,6 +916,10 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
         "MRCLAM: the ambiguity ratio, initialisation range, fusion gate, seldom-seen exemption and surveyed-map "
         "seed options apply to the single filter only: set hypotheses to 1 (--hypotheses 1)");
   }
+  if (!(options.hypothesis_abstain_ratio == 0.0 || options.hypothesis_abstain_ratio > 1.0)) {
+    throw std::invalid_argument(fmt::format(
+        "MRCLAM: the abstention likelihood ratio must be 0 (off) or above 1, not {}", options.hypothesis_abstain_ratio));
+  }
   if (!known_association && options.hypotheses < 1) {
     throw std::invalid_argument(fmt::format("MRCLAM: hypotheses must be at least 1, not {}", options.hypotheses));
   }
@@ -903,7 +932,8 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
                                 slam.config().jcbb.joint_probability,
                                 options.hypothesis_merge_distance,
                                 options.hypothesis_correlated_likelihood,
-                                options.hypothesis_joint_likelihood};
+                                options.hypothesis_joint_likelihood,
+                                options.hypothesis_abstain_ratio > 1.0 ? 2.0 * std::log(options.hypothesis_abstain_ratio) : 0.0};
   std::vector<std::unique_ptr<Hypothesis>> hypotheses;
   std::unique_ptr<Hypothesis> barcode_hypothesis;
   if (multi) {
@@ -1073,6 +1103,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     result.initialized = best.counters.initialized;
     result.downweighted = best.counters.downweighted;
     result.first_estimate_resets = best.counters.first_estimate_resets;
+    result.withheld_readings = best.counters.withheld_readings;
     result.best_hypothesis_cost = best.cost;
     if (barcode_hypothesis) result.barcode_hypothesis_cost = barcode_hypothesis->cost;
   }
@@ -1100,7 +1131,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   }
   for (MrclamAssociationRecord& record : result.association_log) {
     record.landmark_label = majority[record.landmark];
-    record.wrong = !record.started_landmark && record.landmark_label != record.subject;
+    record.wrong = !record.started_landmark && !record.withheld && record.landmark_label != record.subject;
   }
   if (final_slam.filter().has_landmark(kCameraCalibrationId)) {
     result.camera_calibration = final_slam.filter().landmark_mean(kCameraCalibrationId);

@@ -125,6 +125,10 @@ struct MrclamSlamOptions {
   /// The hypotheses' likelihood scores a pairing with the noise the update fuses it
   /// with (correlated errors: one reading's R scaled for the landmark's recent readings).
   bool hypothesis_correlated_likelihood = false;
+  /// Abstention (0 = off): a reading paired with a mapped landmark is held back (not
+  /// fused, not counted as an association) when a proposal of the same parent that
+  /// pairs it with another mapped landmark is within a likelihood ratio of this.
+  double hypothesis_abstain_ratio = 0.0;
   /// A scan's pairings inside the gate are scored jointly (one stacked innovation with
   /// its full covariance: the pose error they share counts once), not as a sum of
   /// one-reading terms; the k-best proposals are re-ranked by it. Shipped since stop 14.
@@ -159,6 +163,9 @@ struct MrclamAssociationRecord {
   /// Not an association: it founded `landmark` (or, single filter, joined it while
   /// the landmark was still tentative).
   bool started_landmark = false;
+  /// Paired but held back as ambiguous (multiple hypotheses with abstention): not fused,
+  /// not an association.
+  bool withheld = false;
   int landmark_label = -1;        ///< the landmark's label: the majority barcode of its readings
   bool wrong = false;             ///< an association (not started) whose barcode differs from the label
 };

@@ -409,6 +409,43 @@ TEST(MrclamMultiHypothesis, JointLikelihoodAndMergingOnRobot1) {
   EXPECT_LE(shipped_beam.ratio, 1.2);
 }
 
+// Abstention (off by default): a reading that another proposal pairs with another mapped
+// landmark within a likelihood ratio of 10 is held back. Measured on robot 5 (JCBB):
+// 24 % of the readings held, 1.15 % of the associations wrong (shipped 3.84 %), aligned
+// ATE ratio 0.89. Bounds: those with a margin; the log marks every held reading, and
+// none of them counts as an association. Bad ratios are refused.
+TEST(MrclamMultiHypothesis, AbstentionHoldsBackAmbiguousReadingsOnRobot5) {
+  constexpr int kRobot = 5;
+  const RobotFigures& known = shipped()[kRobot - 1];
+  MrclamSlamOptions options;
+  options.association = MrclamAssociation::kJcbb;
+  options.hypothesis_abstain_ratio = 10.0;
+  const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
+  long held = 0, associations = 0, wrong_records = 0;
+  for (const MrclamAssociationRecord& record : result.association_log) {
+    held += record.withheld ? 1 : 0;
+    associations += record.withheld || record.started_landmark ? 0 : 1;
+    wrong_records += record.wrong ? 1 : 0;
+    if (record.withheld) {
+      EXPECT_FALSE(record.wrong);
+    }
+  }
+  const double held_share = static_cast<double>(held) / static_cast<double>(result.readings);
+  std::printf("robot %d jcbb, abstention at 10: %.1f %% held, %.2f %% wrong of %ld, aligned ATE ratio %.2f\n", kRobot,
+              100.0 * held_share, 100.0 * wrong, result.associated_readings, ratio);
+  EXPECT_EQ(held, result.withheld_readings);
+  EXPECT_EQ(associations, result.associated_readings);
+  EXPECT_EQ(wrong_records, result.wrong_associations);
+  EXPECT_GT(held_share, 0.1);
+  EXPECT_LT(held_share, 0.35);
+  EXPECT_LE(wrong, 0.02);
+  EXPECT_LE(ratio, 1.2);
+  for (const double bad : {-1.0, 0.5, 1.0}) {
+    options.hypothesis_abstain_ratio = bad;
+    EXPECT_THROW(run_mrclam_slam(dataset6(), kRobot, options), std::invalid_argument);
+  }
+}
+
 // The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
 // 5 only. Measured: 4.50 % wrong, aligned ATE ratio 0.82 to known (stop 12's one-reading
 // scoring: 5.1 %, 1.00).
