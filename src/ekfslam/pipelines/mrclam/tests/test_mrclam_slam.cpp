@@ -447,7 +447,7 @@ TEST(MrclamMultiHypothesis, AbstentionHoldsBackAmbiguousReadingsOnRobot5) {
 }
 
 // The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
-// 5 only. Measured: 4.50 % wrong, aligned ATE ratio 0.82 to known (stop 12's one-reading
+// 5 only, with and without abstention. Measured: 4.50 % wrong, aligned ATE ratio 0.82 to known (stop 12's one-reading
 // scoring: 5.1 %, 1.00).
 TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   constexpr int kRobot = 5;
@@ -460,6 +460,19 @@ TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   std::printf("robot %d jcbb, 4 hypotheses: %.2f %% wrong, aligned ATE ratio %.2f\n", kRobot, 100.0 * wrong, ratio);
   EXPECT_LE(wrong, 0.07);
   EXPECT_LE(ratio, 1.2);
+  // The abstention path too (measured: 23.9 % held, 1.43 % wrong, ratio 0.88).
+  options.hypothesis_abstain_ratio = 10.0;
+  const UnknownRun abstaining = run_unknown(kRobot, known, options);
+  long held = 0;
+  for (const MrclamAssociationRecord& record : abstaining.result.association_log) held += record.withheld ? 1 : 0;
+  const double held_share = static_cast<double>(held) / static_cast<double>(abstaining.result.readings);
+  std::printf("robot %d jcbb, 4 hypotheses, abstention at 10: %.1f %% held, %.2f %% wrong, ratio %.2f\n", kRobot,
+              100.0 * held_share, 100.0 * abstaining.wrong, abstaining.ratio);
+  EXPECT_EQ(held, abstaining.result.withheld_readings);
+  EXPECT_GT(held_share, 0.1);
+  EXPECT_LT(held_share, 0.35);
+  EXPECT_LE(abstaining.wrong, 0.025);
+  EXPECT_LE(abstaining.ratio, 1.2);
 }
 
 // The single filter (hypotheses = 1, RangeBearingSlam::observe_unknown). Measured on
