@@ -627,6 +627,14 @@ association::CompatibilityTable hypothesis_table(const RangeBearingSlam& slam, c
 // sharing one error then counts about once, not once per reading, so a duplicate
 // landmark no longer pays for itself by fitting the burst. ln det S stays one
 // reading's, the normalisation every alternative shares.
+// What the correlated-error weighting adds to one reading's R for this pairing (diagonal).
+Eigen::Matrix2d correlated_noise_increment(const KnownAssociationUpdater& updater, const association::Candidate& c,
+                                           double time) {
+  const Eigen::Vector2d scale = updater.correlated_noise_scale(c.landmark, time);
+  return Eigen::Vector2d(c.observation.R(0, 0) * (scale.x() - 1.0), c.observation.R(1, 1) * (scale.y() - 1.0))
+      .asDiagonal();
+}
+
 std::vector<std::vector<double>> pairing_costs(const association::CompatibilityTable& table,
                                                const KnownAssociationUpdater& updater, double time,
                                                const HypothesisSearch& search) {
@@ -635,10 +643,7 @@ std::vector<std::vector<double>> pairing_costs(const association::CompatibilityT
     for (const auto& c : table.candidates[k]) {
       double d2 = c.distance_squared;
       if (search.correlated_likelihood) {
-        const Eigen::Vector2d scale = updater.correlated_noise_scale(c.landmark, time);
-        Eigen::Matrix2d S = c.S;
-        S(0, 0) += c.observation.R(0, 0) * (scale.x() - 1.0);
-        S(1, 1) += c.observation.R(1, 1) * (scale.y() - 1.0);
+        const Eigen::Matrix2d S = c.S + correlated_noise_increment(updater, c, time);
         const Eigen::Vector2d v = c.observation.innovation;
         d2 = v.dot(S.ldlt().solve(v));
       }
@@ -666,9 +671,7 @@ double joint_assignment_cost(const EkfSlam& filter, const association::Compatibi
   std::function<Eigen::MatrixXd(std::size_t, const association::Candidate&)> extra;
   if (search.correlated_likelihood) {
     extra = [&](std::size_t, const association::Candidate& c) -> Eigen::MatrixXd {
-      const Eigen::Vector2d scale = updater.correlated_noise_scale(c.landmark, time);
-      return Eigen::Vector2d(c.observation.R(0, 0) * (scale.x() - 1.0), c.observation.R(1, 1) * (scale.y() - 1.0))
-          .asDiagonal();
+      return correlated_noise_increment(updater, c, time);
     };
   }
   return association::joint_association_cost(filter, table, a, pairing_cost, new_cost, search.distance_cap, extra);
