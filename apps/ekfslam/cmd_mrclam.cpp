@@ -37,6 +37,11 @@ struct MrclamOptions {
   bool correlated_likelihood = false;
   bool joint_likelihood = true;
   double abstain_ratio = 0.0;
+  int refine_rounds = 5;
+  double refine_abstain_ratio = 10.0;
+  double refine_merge_distance = 0.05;
+  int refine_flip_sweeps = 1;
+  int refine_visit_flip_sweeps = 0;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -76,6 +81,11 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.hypothesis_correlated_likelihood = options.correlated_likelihood;
   slam.hypothesis_joint_likelihood = options.joint_likelihood;
   slam.hypothesis_abstain_ratio = options.abstain_ratio;
+  slam.refinement_rounds = options.refine_rounds;
+  slam.refinement_abstain_ratio = options.refine_abstain_ratio;
+  slam.refinement_merge_distance = options.refine_merge_distance;
+  slam.refinement_flip_sweeps = options.refine_flip_sweeps;
+  slam.refinement_visit_flip_sweeps = options.refine_visit_flip_sweeps;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -93,6 +103,31 @@ void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& 
   entry["median_nis_running_wrong"] = result.median_nis_running_wrong;
   if (!std::isnan(result.best_hypothesis_cost)) entry["best_hypothesis_cost"] = result.best_hypothesis_cost;
   if (!std::isnan(result.barcode_hypothesis_cost)) entry["barcode_hypothesis_cost"] = result.barcode_hypothesis_cost;
+  if (result.refinement_rounds > 0) {
+    nlohmann::json refinement;
+    refinement["rounds"] = result.refinement_rounds;
+    refinement["labels_changed_per_round"] = result.refinement_changed;
+    refinement["smoother_cost_per_round"] = result.refinement_cost;
+    refinement["landmarks_merged"] = result.refinement_merged;
+    refinement["landmarks_dropped"] = result.refinement_dropped;
+    refinement["flips_tried"] = result.refinement_flips_tried;
+    refinement["flips_kept"] = result.refinement_flips_kept;
+    refinement["visit_flips_tried"] = result.refinement_visit_flips_tried;
+    refinement["visit_flips_kept"] = result.refinement_visit_flips_kept;
+    refinement["online_associated_readings"] = result.online_associated_readings;
+    refinement["online_wrong_associations"] = result.online_wrong_associations;
+    refinement["online_wrong_fraction"] =
+        result.online_associated_readings > 0
+            ? static_cast<double>(result.online_wrong_associations) / static_cast<double>(result.online_associated_readings)
+            : 0.0;
+    refinement["online_withheld_readings"] = result.online_withheld_readings;
+    refinement["online_duplicate_landmarks"] = result.online_duplicate_landmarks;
+    if (result.online_estimates_at_truth.size() == result.truth_poses.size() && !result.truth_poses.empty()) {
+      refinement["online_ate_aligned_rmse"] = pipelines::mrclam_ate_rmse(result, result.online_estimates_at_truth, true);
+      refinement["online_ate_rmse"] = pipelines::mrclam_ate_rmse(result, result.online_estimates_at_truth, false);
+    }
+    entry["refinement"] = refinement;
+  }
 }
 
 
@@ -394,6 +429,27 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_option("--abstain-ratio", options->abstain_ratio,
                   "Unknown association (--hypotheses): hold back a reading when another proposal pairs it with another "
                   "mapped landmark within this likelihood ratio (0 = off)")
+      ->capture_default_str();
+  cmd->add_option("--refine-rounds", options->refine_rounds,
+                  "Unknown association (--hypotheses > 1): rounds of association refinement over the whole log "
+                  "after the beam (smooth every pose and landmark, pair every reading again, chain flipping; 0 = "
+                  "off); the result is a run with the refined labels, the beam's figures are in summary.json's "
+                  "refinement block")
+      ->capture_default_str();
+  cmd->add_option("--refine-abstain-ratio", options->refine_abstain_ratio,
+                  "Association refinement: pair a reading only when the runner-up is this many times less likely "
+                  "(others are held)")
+      ->capture_default_str();
+  cmd->add_option("--refine-flip-sweeps", options->refine_flip_sweeps,
+                  "Association refinement: sweeps of chain flipping (swap two neighbours' labels over a track, "
+                  "keep the swap if the re-fitted window is cheaper; 0 = off)")
+      ->capture_default_str();
+  cmd->add_option("--refine-visit-flip-sweeps", options->refine_visit_flip_sweeps,
+                  "Association refinement: sweeps of chain flipping over whole visits of a cluster, judged by the "
+                  "whole log re-smoothed (0 = off)")
+      ->capture_default_str();
+  cmd->add_option("--refine-merge-distance", options->refine_merge_distance,
+                  "Association refinement: landmarks closer than this (m) are merged")
       ->capture_default_str();
   cmd->add_flag("--score-barcode-hypothesis", options->score_barcode_hypothesis,
                 "Unknown association (--hypotheses), diagnostic: also score the hypothesis that follows the "

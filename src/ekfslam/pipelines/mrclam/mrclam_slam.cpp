@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
 #include <deque>
 #include <cmath>
 #include <iterator>
@@ -20,6 +21,7 @@
 #include "ekfslam/eval/alignment.hpp"
 #include "ekfslam/eval/consistency.hpp"
 #include "ekfslam/models/unicycle.hpp"
+#include "ekfslam/pipelines/mrclam/mrclam_refinement.hpp"
 
 namespace ekfslam::pipelines {
 
@@ -850,7 +852,34 @@ void step_barcode_hypothesis(std::unique_ptr<Hypothesis>& h, double time, const 
   h = apply_assignment(*h, cost, time, z, subjects, ids);
 }
 
-MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOptions& options, bool known_map) {
+// What the association refinement needs from an online run: every image's readings,
+// the odometry between images and the pose after each.
+struct OnlineLog {
+  Eigen::Vector3d start_pose = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d start_covariance = Eigen::Matrix3d::Zero();
+  std::vector<MrclamScanRecord> scans;
+};
+
+// The odometry-only pose since the last image, in that image's frame, and its
+// covariance under the filter's process noise (the same model as predict()).
+struct OdometrySinceScan {
+  Eigen::Vector3d delta = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  void advance(const Eigen::Vector2d& velocity, double dt, const MrclamNoiseModel& noise) {
+    if (dt <= 0.0) return;
+    Eigen::Matrix3d F;
+    Eigen::Matrix<double, 3, 2> G;
+    delta = models::unicycle_predict(delta, velocity, dt, &F, &G);
+    const Eigen::Vector2d variance = noise.odometry_noise_density(velocity) / dt;
+    covariance = F * covariance * F.transpose() + G * variance.asDiagonal() * G.transpose();
+  }
+};
+
+// known_map: localisation against the survey. online_log: record what the refinement
+// needs. labels: the known path with these labels (the refinement's) instead of the
+// barcodes; held readings are left out.
+MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOptions& options, bool known_map,
+                     OnlineLog* online_log = nullptr, const MrclamReadingLabels* labels = nullptr) {
   const MrclamNoiseModel& noise = options.noise;
   const MrclamEventStream stream = shifted_stream(dataset, robot, noise.odometry_latency);
   const PlanarPoseInterpolator truth(dataset.robot(robot).groundtruth, 0.25);
@@ -898,9 +927,17 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
       return Eigen::Matrix2d(root.asDiagonal() * R * root.asDiagonal());
     };
   }
-  RangeBearingSlam slam(config, start.pose, Eigen::Vector3d(1e-3, 1e-3, 1e-3).cwiseAbs2().asDiagonal());
+  const Eigen::Matrix3d start_covariance = Eigen::Vector3d(1e-3, 1e-3, 1e-3).cwiseAbs2().asDiagonal();
+  RangeBearingSlam slam(config, start.pose, start_covariance);
   KnownAssociationUpdater updater(options, known_map ? &dataset : nullptr);
-  const bool known_association = known_map || options.association == MrclamAssociation::kKnown;
+  const bool known_association = known_map || options.association == MrclamAssociation::kKnown || labels != nullptr;
+  if (online_log != nullptr) {
+    online_log->start_pose = start.pose;
+    online_log->start_covariance = start_covariance;
+  }
+  OdometrySinceScan odometry_since_scan;
+  std::size_t scan_index = 0;
+  std::map<LandmarkId, bool> labelled_landmarks;  // labels: landmarks already started
   if (options.seed_surveyed_map && !known_association) {
     for (const MrclamLandmark& landmark : dataset.landmarks) {
       const Eigen::Vector2d sigma = landmark.std_dev.cwiseMax(0.01);
@@ -981,6 +1018,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
       predict(slam, velocity, event.time - last_time, noise, pre_update_pose);
       if (known_association) updater.advance_odometry(velocity, event.time - last_time, noise);
     }
+    if (online_log != nullptr) odometry_since_scan.advance(velocity, event.time - last_time, noise);
     last_time = event.time;
     bool scan = false;
     if (event.kind == MrclamEvent::Kind::kOdometry) {
@@ -1001,7 +1039,29 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
         unknown_subjects.push_back(s.subject);
       }
       result.readings += static_cast<long>(known.size());
-      if (known_association) {
+      if (labels != nullptr) {
+        // The refinement's labels stand in for the barcodes; the barcodes only score.
+        if (scan_index >= labels->size() || (*labels)[scan_index].size() != known.size()) {
+          throw std::logic_error(fmt::format("MRCLAM robot {}: the refined labels do not match image {}", robot, scan_index));
+        }
+        std::vector<RangeBearingReading> labelled;
+        for (std::size_t k = 0; k < known.size(); ++k) {
+          const LandmarkId label = (*labels)[scan_index][k];
+          MrclamAssociationRecord record{event.time, unknown_subjects[k], label, false};
+          if (label == kHeldReading) {
+            record.withheld = true;
+            ++result.withheld_readings;
+          } else {
+            record.started_landmark = !labelled_landmarks[label];
+            labelled_landmarks[label] = true;
+            labelled.push_back({label, known[k].range_bearing});
+            ++subjects_of[label][unknown_subjects[k]];
+            if (!record.started_landmark) assigned_readings.emplace_back(label, unknown_subjects[k]);
+          }
+          result.association_log.push_back(record);
+        }
+        updater.observe(slam, event.time, labelled, result, pre_update_pose);
+      } else if (known_association) {
         updater.observe(slam, event.time, known, result, pre_update_pose);
       } else if (multi) {
         if (!unknown.empty()) {
@@ -1062,6 +1122,14 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
         result.initialized += stats.initialized;
         result.removed += stats.removed;
       }
+    }
+    if (scan) {
+      if (online_log != nullptr) {
+        online_log->scans.push_back({event.time, unknown, (multi ? hypotheses.front()->slam : slam).pose(),
+                                     odometry_since_scan.delta, odometry_since_scan.covariance});
+        odometry_since_scan = {};
+      }
+      ++scan_index;
     }
     filter_time += Clock::now() - t0;
     if (scan || event.time - last_record >= options.record_interval) {
@@ -1142,12 +1210,13 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
   std::map<int, int> mapped_per_subject;
   for (const auto& slot : final_slam.filter().landmarks()) {
     if (slot.id == kCameraCalibrationId) continue;
-    if (!known_association && majority.contains(slot.id) && ++mapped_per_subject[majority[slot.id]] > 1) {
+    const bool barcode_ids = known_association && labels == nullptr;
+    if (!barcode_ids && majority.contains(slot.id) && ++mapped_per_subject[majority[slot.id]] > 1) {
       ++result.duplicate_landmarks;
     }
     MrclamLandmarkEstimate estimate;
     estimate.id = slot.id;
-    estimate.subject = known_association        ? static_cast<int>(slot.id)
+    estimate.subject = barcode_ids              ? static_cast<int>(slot.id)
                        : majority.contains(slot.id) ? majority[slot.id]
                                                     : -1;
     estimate.mean = final_slam.filter().landmark_mean(slot.id);
@@ -1164,7 +1233,68 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
 }  // namespace
 
 MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const MrclamSlamOptions& options) {
-  return run(dataset, robot, options, false);
+  // The refinement starts from the beam's labels; the single filter's log does not hold
+  // every reading, so it runs without.
+  if (options.association == MrclamAssociation::kKnown || options.refinement_rounds <= 0 || options.hypotheses < 2) {
+    return run(dataset, robot, options, false);
+  }
+  OnlineLog online_log;
+  const MrclamSlamResult online = run(dataset, robot, options, false, &online_log);
+
+  // The beam's labels, image by image: its log holds one record per reading, in order.
+  MrclamRefinementInput input;
+  input.start_pose = online_log.start_pose;
+  input.start_covariance = online_log.start_covariance;
+  input.scans = online_log.scans;
+  std::size_t next_record = 0;
+  for (const MrclamScanRecord& scan : input.scans) {
+    std::vector<LandmarkId> row;
+    for (std::size_t k = 0; k < scan.z.size(); ++k, ++next_record) {
+      if (next_record >= online.association_log.size()) throw std::logic_error("MRCLAM: the beam's log is short");
+      const MrclamAssociationRecord& record = online.association_log[next_record];
+      row.push_back(std::getenv("EKFSLAM_DEBUG_BARCODE_START") ? record.subject : record.withheld ? kHeldReading : record.landmark);
+    }
+    input.labels.push_back(std::move(row));
+  }
+  for (const MrclamLandmarkEstimate& landmark : online.landmarks) input.landmarks.emplace_back(landmark.id, landmark.mean);
+  if (std::getenv("EKFSLAM_DEBUG_BARCODE_START")) {
+    input.landmarks.clear();
+    for (const auto& l : dataset.landmarks) input.landmarks.emplace_back(l.subject, l.position);
+  }
+  const MrclamNoiseModel noise = options.noise;
+  input.reading_noise = [noise](const Eigen::Vector2d& z) {
+    const double sr = noise.range_sigma(z.x());
+    return Eigen::Vector2d(sr * sr, noise.bearing_sigma * noise.bearing_sigma).asDiagonal().toDenseMatrix();
+  };
+  MrclamRefinementOptions refinement;
+  refinement.rounds = options.refinement_rounds;
+  refinement.abstain_ratio = options.refinement_abstain_ratio;
+  refinement.gate_probability = options.gate_probability;
+  refinement.merge_distance = options.refinement_merge_distance;
+  refinement.flip_sweeps = options.refinement_flip_sweeps;
+  refinement.visit_flip_sweeps = options.refinement_visit_flip_sweeps;
+  const MrclamRefinementResult refined = refine_mrclam_associations(input, refinement);
+
+  MrclamSlamOptions final_options = options;
+  MrclamSlamResult result = run(dataset, robot, final_options, false, nullptr, &refined.labels);
+  result.filter_seconds += online.filter_seconds;
+  result.online_associated_readings = online.associated_readings;
+  result.online_wrong_associations = online.wrong_associations;
+  result.online_withheld_readings = online.withheld_readings;
+  result.online_duplicate_landmarks = online.duplicate_landmarks;
+  result.online_estimates_at_truth = online.estimates_at_truth;
+  result.best_hypothesis_cost = online.best_hypothesis_cost;
+  result.barcode_hypothesis_cost = online.barcode_hypothesis_cost;
+  result.refinement_rounds = refined.rounds;
+  result.refinement_changed = refined.changed_per_round;
+  result.refinement_cost = refined.cost_per_round;
+  result.refinement_merged = refined.merged;
+  result.refinement_dropped = refined.dropped;
+  result.refinement_flips_tried = refined.flips_tried;
+  result.refinement_flips_kept = refined.flips_kept;
+  result.refinement_visit_flips_tried = refined.visit_flips_tried;
+  result.refinement_visit_flips_kept = refined.visit_flips_kept;
+  return result;
 }
 
 MrclamSlamResult run_mrclam_localization(const MrclamDataset& dataset, int robot,

@@ -137,6 +137,22 @@ struct MrclamSlamOptions {
   /// pairing's distance counts at most the `gate_probability` quantile (a robust
   /// likelihood: beyond it the updater rejects the reading, no new landmark needed).
   double hypothesis_search_probability = 0.999999;
+  /// Association refinement (mrclam_refinement.hpp; 0 = off; the beam only, hypotheses
+  /// > 1): after the beam, up to this many rounds of expectation-maximisation over the
+  /// whole log (smooth every pose and landmark to the labels, pair every reading again
+  /// from its smoothed pose) and chain flipping, then the known path runs once more with
+  /// the refined labels, and that run is the result (the beam's figures: online_*).
+  /// A reading is paired only when the runner-up landmark is `refinement_abstain_ratio`
+  /// times less likely; the others are held (`withheld`, not associations). On since
+  /// stop 15 (docs/mrclam_slam.md).
+  int refinement_rounds = 5;
+  double refinement_abstain_ratio = 10.0;
+  /// Refinement: landmarks closer than this (m) are taken for one.
+  double refinement_merge_distance = 0.05;
+  /// Refinement: sweeps of chain flipping (MrclamRefinementOptions::flip_sweeps; 0 = off).
+  int refinement_flip_sweeps = 1;
+  /// Refinement: sweeps of chain flipping over whole visits of a cluster (0 = off).
+  int refinement_visit_flip_sweeps = 0;
   /// Diagnostic: also run the hypothesis that follows the barcodes, scored alike
   /// (MrclamSlamResult::barcode_hypothesis_cost).
   bool score_barcode_hypothesis = false;
@@ -222,6 +238,20 @@ struct MrclamSlamResult {
   /// readings would pair, and get wrong, on this map and pose.
   long separability_unambiguous = 0;
   long separability_unambiguous_wrong = 0;
+  /// Association refinement (MrclamSlamOptions::refinement_rounds): the online beam's
+  /// own figures (the result above is the refined run's), its estimates at the truth
+  /// times, and what the rounds did.
+  long online_associated_readings = 0;
+  long online_wrong_associations = 0;
+  long online_withheld_readings = 0;
+  long online_duplicate_landmarks = 0;
+  std::vector<Eigen::Vector3d> online_estimates_at_truth;
+  int refinement_rounds = 0;
+  std::vector<long> refinement_changed;  ///< labels changed per round
+  std::vector<double> refinement_cost;   ///< the smoother's cost per round
+  long refinement_merged = 0, refinement_dropped = 0;
+  long refinement_flips_tried = 0, refinement_flips_kept = 0;
+  long refinement_visit_flips_tried = 0, refinement_visit_flips_kept = 0;
   long readings = 0, updates = 0, rejected = 0, downweighted = 0, initialized = 0, removed = 0;
   long first_estimate_resets = 0;  ///< FEJ re-anchorings
   long delayed_initializations = 0;  ///< landmarks placed after a hold (delayed initialisation)

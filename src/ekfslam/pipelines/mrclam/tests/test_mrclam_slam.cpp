@@ -325,14 +325,15 @@ UnknownRun run_unknown(int robot, const RobotFigures& known, MrclamSlamOptions o
 }
 
 // The shipped unknown association: a beam of 50 hypotheses (MrclamSlamOptions::
-// hypotheses) scored by the joint likelihood, merged at 0.01. Measured on robot 5: JCBB
-// and NN 3.84 % wrong, aligned ATE 0.135 m (ratio 0.81 to known), one duplicate; the
-// one-reading scoring of stop 12 got 4.4 % / 4.6 %, the single filter 12.2 % and 22.9 %
-// (below). The ATE bound is the 20 %; the wrong-fraction bound is the measured
-// figure plus a margin, above the 1 % (see docs/mrclam_slam.md). The
-// barcode-following hypothesis, scored alike, is dearer than the beam's best (+42):
-// on this robot the likelihood itself prefers a slightly wrong map, so a wider beam
-// cannot reach it.
+// hypotheses) scored by the joint likelihood, merged at 0.01, then the association
+// refinement over the whole log (stop 15). Measured on robot 5: the beam (online_*)
+// 3.84 % wrong, JCBB and NN alike; refined 1.85 % wrong with 4.2 % of the readings held,
+// aligned ATE 0.140 m (ratio 0.84 to known), one duplicate. The one-reading scoring of
+// stop 12 got 4.4 % / 4.6 %, the single filter 12.2 % and 22.9 % (below). The ATE bound
+// is the 20 %; the wrong-fraction bounds are the measured figures plus a margin,
+// above the 1 % on this robot (see docs/mrclam_slam.md). The barcode-following
+// hypothesis, scored alike, is dearer than the beam's best (+42): on this robot the
+// likelihood itself prefers a slightly wrong map, so a wider beam cannot reach it.
 // Release only (label heavy: ~12 min under the sanitizers); SmallBeamOnRobot5 runs the
 // same path there.
 TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
@@ -350,7 +351,16 @@ TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
                 kRobot, to_string(method).c_str(), options.hypotheses, 100.0 * wrong, result.associated_readings,
                 metrics.ate_aligned_rmse, known.slam.ate_aligned_rmse, ratio, result.landmarks.size(),
                 result.duplicate_landmarks, result.best_hypothesis_cost, result.barcode_hypothesis_cost);
-    EXPECT_LE(wrong, 0.05);
+    const double online_wrong = static_cast<double>(result.online_wrong_associations) /
+                                static_cast<double>(std::max(result.online_associated_readings, 1L));
+    const double held = static_cast<double>(result.withheld_readings) / static_cast<double>(result.readings);
+    std::printf("  beam %.2f %% wrong; refined %.2f %% with %.1f %% held, %d rounds, %ld of %ld flips kept\n",
+                100.0 * online_wrong, 100.0 * wrong, 100.0 * held, result.refinement_rounds,
+                result.refinement_flips_kept, result.refinement_flips_tried);
+    EXPECT_LE(online_wrong, 0.05);
+    EXPECT_LE(wrong, 0.025);
+    EXPECT_LT(wrong, online_wrong - 0.01);
+    EXPECT_LT(held, 0.08);
     EXPECT_LE(ratio, 1.2);
     EXPECT_GE(static_cast<long>(result.landmarks.size()) - result.duplicate_landmarks, 14);
     EXPECT_LE(result.duplicate_landmarks, 2);
@@ -374,6 +384,7 @@ TEST(MrclamMultiHypothesis, JointLikelihoodAndMergingOnRobot1) {
   MrclamSlamOptions options;
   options.association = MrclamAssociation::kJcbb;
   options.score_barcode_hypothesis = true;
+  options.refinement_rounds = 0;  // the beam's own figures
   const UnknownRun shipped_beam = run_unknown(kRobot, known, options);
   options.hypothesis_joint_likelihood = false;
   options.hypothesis_merge_distance = 0.0;
@@ -409,6 +420,41 @@ TEST(MrclamMultiHypothesis, JointLikelihoodAndMergingOnRobot1) {
   EXPECT_LE(shipped_beam.ratio, 1.2);
 }
 
+// The association refinement (stop 15, on by default) on robot 3, JCBB: the beam's
+// 0.85 % wrong becomes 0.54 % with 1.0 % of the readings held, aligned ATE ratio 0.99.
+// The bound is the 1 % (this robot meets it; docs/mrclam_slam.md has all five),
+// held readings must stay few (3 %: the refinement may not buy its figure by
+// abstaining), and the log must mark every held reading and count the rest.
+TEST(MrclamMultiHypothesis, RefinementMeetsTheTargetOnRobot3) {
+  constexpr int kRobot = 3;
+  const RobotFigures known = evaluate(kRobot, {}, {}, false);
+  MrclamSlamOptions options;
+  options.association = MrclamAssociation::kJcbb;
+  const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
+  const double online_wrong = static_cast<double>(result.online_wrong_associations) /
+                              static_cast<double>(std::max(result.online_associated_readings, 1L));
+  const double held = static_cast<double>(result.withheld_readings) / static_cast<double>(result.readings);
+  std::printf("robot %d jcbb: beam %.2f %% wrong, refined %.2f %% of %ld with %.1f %% held, ratio %.2f, %zu landmarks\n",
+              kRobot, 100.0 * online_wrong, 100.0 * wrong, result.associated_readings, 100.0 * held, ratio,
+              result.landmarks.size());
+  EXPECT_LE(wrong, 0.01);
+  EXPECT_LT(wrong, online_wrong);
+  EXPECT_LT(held, 0.03);
+  EXPECT_LE(ratio, 1.2);
+  EXPECT_EQ(result.duplicate_landmarks, 0);
+  EXPECT_GT(result.refinement_rounds, 1);
+  long held_records = 0, associations = 0, wrong_records = 0;
+  for (const MrclamAssociationRecord& record : result.association_log) {
+    held_records += record.withheld ? 1 : 0;
+    associations += record.withheld || record.started_landmark ? 0 : 1;
+    wrong_records += record.wrong ? 1 : 0;
+  }
+  EXPECT_EQ(held_records, result.withheld_readings);
+  EXPECT_EQ(associations, result.associated_readings);
+  EXPECT_EQ(wrong_records, result.wrong_associations);
+  EXPECT_EQ(static_cast<long>(result.association_log.size()), result.readings);
+}
+
 // Abstention (off by default): a reading that another proposal pairs with another mapped
 // landmark within a likelihood ratio of 10 is held back. Measured on robot 5 (JCBB):
 // 24 % of the readings held, 1.15 % of the associations wrong (shipped 3.84 %), aligned
@@ -420,6 +466,7 @@ TEST(MrclamMultiHypothesis, AbstentionHoldsBackAmbiguousReadingsOnRobot5) {
   MrclamSlamOptions options;
   options.association = MrclamAssociation::kJcbb;
   options.hypothesis_abstain_ratio = 10.0;
+  options.refinement_rounds = 0;  // the beam's own abstention
   const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
   long held = 0, associations = 0, wrong_records = 0;
   for (const MrclamAssociationRecord& record : result.association_log) {
@@ -447,8 +494,8 @@ TEST(MrclamMultiHypothesis, AbstentionHoldsBackAmbiguousReadingsOnRobot5) {
 }
 
 // The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
-// 5 only, with and without abstention. Measured: 4.50 % wrong, aligned ATE ratio 0.82 to known (stop 12's one-reading
-// scoring: 5.1 %, 1.00).
+// 5 only, refined, and abstaining without the refinement. Measured: the beam 4.50 %
+// wrong, aligned ATE ratio 0.82 to known (stop 12's one-reading scoring: 5.1 %, 1.00).
 TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   constexpr int kRobot = 5;
   const RobotFigures known = evaluate(kRobot, {}, {}, false);
@@ -457,11 +504,16 @@ TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   options.hypotheses = 4;
   const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
   ASSERT_GT(result.associated_readings, 4000);
-  std::printf("robot %d jcbb, 4 hypotheses: %.2f %% wrong, aligned ATE ratio %.2f\n", kRobot, 100.0 * wrong, ratio);
-  EXPECT_LE(wrong, 0.07);
+  const double online_wrong = static_cast<double>(result.online_wrong_associations) /
+                              static_cast<double>(std::max(result.online_associated_readings, 1L));
+  std::printf("robot %d jcbb, 4 hypotheses: beam %.2f %% wrong, refined %.2f %%, aligned ATE ratio %.2f\n", kRobot,
+              100.0 * online_wrong, 100.0 * wrong, ratio);
+  EXPECT_LE(online_wrong, 0.07);
+  EXPECT_LT(wrong, online_wrong);
   EXPECT_LE(ratio, 1.2);
   // The abstention path too (measured: 23.9 % held, 1.43 % wrong, ratio 0.88).
   options.hypothesis_abstain_ratio = 10.0;
+  options.refinement_rounds = 0;
   const UnknownRun abstaining = run_unknown(kRobot, known, options);
   long held = 0;
   for (const MrclamAssociationRecord& record : abstaining.result.association_log) held += record.withheld ? 1 : 0;
