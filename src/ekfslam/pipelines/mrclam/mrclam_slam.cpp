@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdlib>
 #include <deque>
 #include <cmath>
 #include <iterator>
@@ -1252,12 +1251,14 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
     for (std::size_t k = 0; k < scan.z.size(); ++k, ++next_record) {
       if (next_record >= online.association_log.size()) throw std::logic_error("MRCLAM: the beam's log is short");
       const MrclamAssociationRecord& record = online.association_log[next_record];
-      row.push_back(std::getenv("EKFSLAM_DEBUG_BARCODE_START") ? record.subject : record.withheld ? kHeldReading : record.landmark);
+      row.push_back(options.refinement_from_barcodes ? record.subject
+                    : record.withheld                ? kHeldReading
+                                                     : record.landmark);
     }
     input.labels.push_back(std::move(row));
   }
   for (const MrclamLandmarkEstimate& landmark : online.landmarks) input.landmarks.emplace_back(landmark.id, landmark.mean);
-  if (std::getenv("EKFSLAM_DEBUG_BARCODE_START")) {
+  if (options.refinement_from_barcodes) {  // diagnostic: the barcodes and the survey as the start
     input.landmarks.clear();
     for (const auto& l : dataset.landmarks) input.landmarks.emplace_back(l.subject, l.position);
   }

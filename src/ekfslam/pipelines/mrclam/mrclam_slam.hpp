@@ -153,6 +153,9 @@ struct MrclamSlamOptions {
   int refinement_flip_sweeps = 1;
   /// Refinement: sweeps of chain flipping over whole visits of a cluster (0 = off).
   int refinement_visit_flip_sweeps = 0;
+  /// Diagnostic only: start the refinement from the barcode labels and the surveyed
+  /// landmarks instead of the beam's (where does EM go from the truth?).
+  bool refinement_from_barcodes = false;
   /// Diagnostic: also run the hypothesis that follows the barcodes, scored alike
   /// (MrclamSlamResult::barcode_hypothesis_cost).
   bool score_barcode_hypothesis = false;
