@@ -43,6 +43,7 @@ struct MrclamOptions {
   int refine_flip_sweeps = 1;
   int refine_visit_flip_sweeps = 0;
   bool refine_from_barcodes = false;
+  bool refine_shared_offsets = false;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -88,6 +89,7 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.refinement_flip_sweeps = options.refine_flip_sweeps;
   slam.refinement_visit_flip_sweeps = options.refine_visit_flip_sweeps;
   slam.refinement_from_barcodes = options.refine_from_barcodes;
+  slam.refinement_shared_offsets = options.refine_shared_offsets;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -450,6 +452,9 @@ void register_mrclam_command(CLI::App& app) {
                   "Association refinement: sweeps of chain flipping over whole visits of a cluster, judged by the "
                   "whole log re-smoothed (0 = off)")
       ->capture_default_str();
+  cmd->add_flag("--refine-shared-offsets", options->refine_shared_offsets,
+                "Association refinement: model the camera's correlated errors as offsets shared by a landmark's "
+                "readings close in time");
   cmd->add_flag("--refine-from-barcodes", options->refine_from_barcodes,
                 "Association refinement, diagnostic: start from the barcode labels and the surveyed map instead "
                 "of the beam's");

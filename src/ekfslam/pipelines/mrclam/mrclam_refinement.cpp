@@ -39,9 +39,39 @@ void validate(const MrclamRefinementInput& input, const MrclamRefinementOptions&
   if (!input.reading_noise) throw std::invalid_argument("refine_mrclam_associations: no reading noise model");
 }
 
+// Correlated camera errors: a landmark's readings close in time share one offset that
+// carries the correlated part (rho R) of their noise, each keeping (1 - rho) R: the
+// equicorrelated model of the filter's correlated-error weighting, charging a common
+// error once. times[k], labels[k]: graph reading k's image time and landmark.
+void share_correlated_errors(LandmarkGraph& graph, const std::vector<double>& times, const std::vector<LandmarkId>& labels,
+                             const Eigen::Vector2d& rho, const MrclamRefinementOptions& options) {
+  if (!options.shared_offsets || rho.maxCoeff() <= 0.0) return;
+  std::map<LandmarkId, std::vector<std::size_t>> of;
+  for (std::size_t k = 0; k < graph.readings.size(); ++k) of[labels[k]].push_back(k);
+  for (auto& [label, readings] : of) {
+    std::stable_sort(readings.begin(), readings.end(), [&](std::size_t a, std::size_t b) { return times[a] < times[b]; });
+    double start = -1e300, last = -1e300;
+    int offset = -1;
+    for (const std::size_t k : readings) {
+      GraphRangeBearingFactor& f = graph.readings[k];
+      if (offset < 0 || times[k] - last > options.offset_gap || times[k] - start > options.offset_duration) {
+        offset = static_cast<int>(graph.offsets.size());
+        graph.offsets.push_back(rho.asDiagonal() * f.covariance);
+        start = times[k];
+      }
+      last = times[k];
+      f.covariance = (Eigen::Vector2d::Ones() - rho).asDiagonal() * f.covariance;
+      f.offset = offset;
+    }
+  }
+}
+
 // The M step: every scan's pose and every labelled landmark, smoothed.
 double smooth(const MrclamRefinementInput& input, const MrclamReadingLabels& labels,
-              std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses) {
+              std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses,
+              const MrclamRefinementOptions& options) {
+  std::vector<double> times;
+  std::vector<LandmarkId> reading_labels;
   LandmarkGraph graph;
   graph.prior_pose = input.start_pose;
   graph.prior_covariance = input.start_covariance;
@@ -63,8 +93,11 @@ double smooth(const MrclamRefinementInput& input, const MrclamReadingLabels& lab
       const auto it = index.find(labels[s][k]);
       if (it == index.end()) continue;
       graph.readings.push_back({static_cast<int>(s + 1), it->second, scan.z[k], input.reading_noise(scan.z[k])});
+      times.push_back(scan.time);
+      reading_labels.push_back(labels[s][k]);
     }
   }
+  share_correlated_errors(graph, times, reading_labels, input.error_correlation, options);
   const LandmarkGraphSolution solution = smooth_landmark_graph(graph);
   poses.assign(solution.poses.begin() + 1, solution.poses.end());
   for (const auto& [id, i] : index) map[id] = solution.landmarks[static_cast<std::size_t>(i)];
@@ -195,7 +228,10 @@ std::vector<Track> tracks_of(const MrclamRefinementInput& input, const MrclamRea
 double window_cost(const MrclamRefinementInput& input, const MrclamReadingLabels& labels,
                    const std::map<LandmarkId, Eigen::Vector2d>& map, const std::vector<Eigen::Vector3d>& poses,
                    std::size_t first, std::size_t last, const std::vector<LandmarkId>& free,
-                   std::vector<Eigen::Vector3d>& window_poses, std::map<LandmarkId, Eigen::Vector2d>& free_positions) {
+                   const MrclamRefinementOptions& options, std::vector<Eigen::Vector3d>& window_poses,
+                   std::map<LandmarkId, Eigen::Vector2d>& free_positions) {
+  std::vector<double> times;
+  std::vector<LandmarkId> reading_labels;
   constexpr double kHeld = 1e-8;  // the held boundary and map: a prior of 0.1 mm
   LandmarkGraph graph;
   graph.prior_pose = first == 0 ? input.start_pose : poses[first - 1];
@@ -227,6 +263,8 @@ double window_cost(const MrclamRefinementInput& input, const MrclamReadingLabels
       }
     }
     graph.readings.push_back({node, slot->second, input.scans[s].z[k], input.reading_noise(input.scans[s].z[k])});
+    times.push_back(input.scans[s].time);
+    reading_labels.push_back(labels[s][k]);
   };
   for (std::size_t s = first; s <= last; ++s) {
     for (std::size_t k = 0; k < labels[s].size(); ++k) add_reading(s, k, static_cast<int>(s - first + 1));
@@ -246,6 +284,7 @@ double window_cost(const MrclamRefinementInput& input, const MrclamReadingLabels
       }
     }
   }
+  share_correlated_errors(graph, times, reading_labels, input.error_correlation, options);
   const LandmarkGraphSolution solution = smooth_landmark_graph(graph);
   window_poses.assign(solution.poses.begin() + 1, solution.poses.begin() + 1 + static_cast<std::ptrdiff_t>(last - first + 1));
   free_positions.clear();
@@ -286,7 +325,7 @@ long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
     const std::size_t first = track.first > widen ? track.first - widen : 0;
     const std::size_t last = std::min(poses.size() - 1, track.last + widen);
     const double current =
-        window_cost(input, labels, map, poses, first, last, cluster, best_poses, best_positions) + held_in(labels, first, last);
+        window_cost(input, labels, map, poses, first, last, cluster, options, best_poses, best_positions) + held_in(labels, first, last);
     double best = current;
     MrclamReadingLabels best_labels;
     std::vector<LandmarkId> image = cluster;
@@ -299,7 +338,7 @@ long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
         }
       }
       ++result.flips_tried;
-      window_cost(input, relabelled, map, poses, first, last, cluster, window_poses, positions);
+      window_cost(input, relabelled, map, poses, first, last, cluster, options, window_poses, positions);
       // The window's readings paired again from the re-fitted poses (a held reading may
       // now pair, a neighbour's follow), then the window re-fitted to those labels.
       std::map<LandmarkId, Eigen::Vector2d> moved = map;
@@ -307,7 +346,7 @@ long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
       for (std::size_t s = first; s <= last; ++s) {
         relabelled[s] = pair_image(input.scans[s], input, moved, window_poses[s - first], gate, margin);
       }
-      const double cost = window_cost(input, relabelled, map, poses, first, last, cluster, window_poses, positions) +
+      const double cost = window_cost(input, relabelled, map, poses, first, last, cluster, options, window_poses, positions) +
                           held_in(relabelled, first, last);
       // 1 unit of -2 log likelihood: below it a swap is noise, and churning.
       if (cost < best - 1.0) {
@@ -358,7 +397,7 @@ long flip_visits(const MrclamRefinementInput& input, MrclamReadingLabels& labels
                  std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses,
                  const MrclamRefinementOptions& options, MrclamRefinementResult& result) {
   long kept = 0;
-  double current = smooth(input, labels, map, poses);
+  double current = smooth(input, labels, map, poses, options);
   for (const std::vector<LandmarkId>& cluster : clusters_of(map, options.neighbour_distance)) {
     if (cluster.size() > 4) continue;
     const auto in_cluster = [&](LandmarkId id) { return std::find(cluster.begin(), cluster.end(), id) != cluster.end(); };
@@ -388,7 +427,7 @@ long flip_visits(const MrclamRefinementInput& input, MrclamReadingLabels& labels
         std::map<LandmarkId, Eigen::Vector2d> trial_map = map;
         std::vector<Eigen::Vector3d> trial_poses = poses;
         ++result.visit_flips_tried;
-        const double cost = smooth(input, relabelled, trial_map, trial_poses);
+        const double cost = smooth(input, relabelled, trial_map, trial_poses, options);
         if (cost < best - 1.0) {
           best = cost;
           best_labels = std::move(relabelled);
@@ -427,7 +466,7 @@ MrclamRefinementResult refine_mrclam_associations(const MrclamRefinementInput& i
   const double margin = 2.0 * std::log(options.abstain_ratio);
   const auto expectation_maximisation = [&] {
     for (int round = 0; round < options.rounds; ++round) {
-      result.cost_per_round.push_back(smooth(input, result.labels, map, poses));
+      result.cost_per_round.push_back(smooth(input, result.labels, map, poses, options));
       const long changed = relabel(input, map, poses, gate, margin, result.labels);
       tidy(map, result.labels, options, result);
       result.changed_per_round.push_back(changed);

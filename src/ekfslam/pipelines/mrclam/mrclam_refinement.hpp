@@ -60,6 +60,9 @@ struct MrclamRefinementInput {
   MrclamReadingLabels labels;                                       ///< the online labels
   /// Noise covariance of a reading (corrected range, bearing).
   std::function<Eigen::Matrix2d(const Eigen::Vector2d&)> reading_noise;
+  /// Correlation of successive readings' errors (range, bearing) of one landmark
+  /// (MrclamNoiseModel::*_error_correlation); 0: white.
+  Eigen::Vector2d error_correlation = Eigen::Vector2d::Zero();
 };
 
 struct MrclamRefinementOptions {
@@ -80,6 +83,12 @@ struct MrclamRefinementOptions {
   /// re-smoothed: sweeps (0 = off), and the gap (s) that ends a visit.
   int visit_flip_sweeps = 2;
   double visit_gap = 5.0;
+  /// Correlated errors (with input.error_correlation > 0): a landmark's readings less
+  /// than `offset_gap` s apart, over at most `offset_duration` s, share an error offset
+  /// (LandmarkGraph::offsets) carrying the correlated part of their noise.
+  bool shared_offsets = false;
+  double offset_gap = 2.0;
+  double offset_duration = 10.0;
 };
 
 struct MrclamRefinementResult {

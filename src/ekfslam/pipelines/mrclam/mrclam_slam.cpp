@@ -1267,7 +1267,9 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
     const double sr = noise.range_sigma(z.x());
     return Eigen::Vector2d(sr * sr, noise.bearing_sigma * noise.bearing_sigma).asDiagonal().toDenseMatrix();
   };
+  input.error_correlation = {noise.range_error_correlation, noise.bearing_error_correlation};
   MrclamRefinementOptions refinement;
+  refinement.shared_offsets = options.refinement_shared_offsets;
   refinement.rounds = options.refinement_rounds;
   refinement.abstain_ratio = options.refinement_abstain_ratio;
   refinement.gate_probability = options.gate_probability;

@@ -156,6 +156,9 @@ struct MrclamSlamOptions {
   /// Diagnostic only: start the refinement from the barcode labels and the surveyed
   /// landmarks instead of the beam's (where does EM go from the truth?).
   bool refinement_from_barcodes = false;
+  /// Refinement: correlated camera errors as offsets shared by a landmark's readings
+  /// close in time (MrclamRefinementOptions::shared_offsets).
+  bool refinement_shared_offsets = false;
   /// Diagnostic: also run the hypothesis that follows the barcodes, scored alike
   /// (MrclamSlamResult::barcode_hypothesis_cost).
   bool score_barcode_hypothesis = false;

@@ -65,17 +65,23 @@ struct Problem {
   Eigen::Matrix3d prior_whitening;
   std::vector<Eigen::Matrix3d> pose_prior_whitening;
   std::vector<Eigen::Matrix2d> landmark_prior_whitening;
-  Eigen::Index pose_count = 0, landmark_count = 0;
+  std::vector<Eigen::Matrix2d> offset_whitening;
+  Eigen::Index pose_count = 0, landmark_count = 0, offset_count = 0;
 
-  Eigen::Index size() const { return 3 * pose_count + 2 * landmark_count; }
+  Eigen::Index size() const { return 3 * pose_count + 2 * landmark_count + 2 * offset_count; }
   Eigen::Index landmark_offset(int l) const { return 3 * pose_count + 2 * static_cast<Eigen::Index>(l); }
+  Eigen::Index error_offset(int o) const {
+    return 3 * pose_count + 2 * landmark_count + 2 * static_cast<Eigen::Index>(o);
+  }
 
+  // e = h + offset - z (the Jacobians are those of h; the offset's is the identity).
   Eigen::Vector2d reading_residual(const std::vector<Eigen::Vector3d>& poses, const std::vector<Eigen::Vector2d>& map,
-                                   std::size_t k, Eigen::Matrix<double, 2, 3>* J_pose, Eigen::Matrix2d* J_landmark) const {
+                                   const std::vector<Eigen::Vector2d>& offsets, std::size_t k,
+                                   Eigen::Matrix<double, 2, 3>* J_pose, Eigen::Matrix2d* J_landmark) const {
     const GraphRangeBearingFactor& f = graph.readings[k];
-    const Eigen::Vector2d h = graph.sensor.observe(poses[static_cast<std::size_t>(f.pose)],
-                                                   map[static_cast<std::size_t>(f.landmark)], J_pose, J_landmark);
-    // e = h - z (the Jacobians are those of h).
+    Eigen::Vector2d h = graph.sensor.observe(poses[static_cast<std::size_t>(f.pose)],
+                                             map[static_cast<std::size_t>(f.landmark)], J_pose, J_landmark);
+    if (f.offset >= 0) h += offsets[static_cast<std::size_t>(f.offset)];
     return -models::RangeBearingSensor::residual(f.z, h);
   }
 
@@ -105,7 +111,8 @@ struct Problem {
     return map[static_cast<std::size_t>(graph.landmark_priors[k].landmark)] - graph.landmark_priors[k].mean;
   }
 
-  double cost(const std::vector<Eigen::Vector3d>& poses, const std::vector<Eigen::Vector2d>& map) const {
+  double cost(const std::vector<Eigen::Vector3d>& poses, const std::vector<Eigen::Vector2d>& map,
+              const std::vector<Eigen::Vector2d>& offsets) const {
     double total = (prior_whitening * prior_residual(poses)).squaredNorm();
     for (std::size_t k = 0; k < graph.pose_priors.size(); ++k) {
       total += (pose_prior_whitening[k] * pose_prior_residual(poses, k)).squaredNorm();
@@ -117,15 +124,17 @@ struct Problem {
       total += (odometry_whitening[k] * odometry_residual(poses, k, nullptr, nullptr)).squaredNorm();
     }
     for (std::size_t k = 0; k < graph.readings.size(); ++k) {
-      const double s = (reading_whitening[k] * reading_residual(poses, map, k, nullptr, nullptr)).squaredNorm();
+      const double s = (reading_whitening[k] * reading_residual(poses, map, offsets, k, nullptr, nullptr)).squaredNorm();
       total += huber_cost(s, options.huber_threshold);
     }
+    for (std::size_t o = 0; o < offsets.size(); ++o) total += (offset_whitening[o] * offsets[o]).squaredNorm();
     return total;
   }
 
   // Gauss-Newton normal equations H dx = -g at the current estimate (IRLS weights).
   void normal_equations(const std::vector<Eigen::Vector3d>& poses, const std::vector<Eigen::Vector2d>& map,
-                        Eigen::SparseMatrix<double>& H, Eigen::VectorXd& g) const {
+                        const std::vector<Eigen::Vector2d>& offsets, Eigen::SparseMatrix<double>& H,
+                        Eigen::VectorXd& g) const {
     std::vector<Eigen::Triplet<double>> triplets;
     triplets.reserve(9 * (1 + 4 * graph.odometry.size()) + 25 * graph.readings.size());
     g = Eigen::VectorXd::Zero(size());
@@ -166,7 +175,7 @@ struct Problem {
     for (std::size_t k = 0; k < graph.readings.size(); ++k) {
       Eigen::Matrix<double, 2, 3> J_pose;
       Eigen::Matrix2d J_landmark;
-      const Eigen::Vector2d r = reading_whitening[k] * reading_residual(poses, map, k, &J_pose, &J_landmark);
+      const Eigen::Vector2d r = reading_whitening[k] * reading_residual(poses, map, offsets, k, &J_pose, &J_landmark);
       const double w = huber_weight(r.squaredNorm(), options.huber_threshold);
       const Eigen::Matrix<double, 2, 3> P = reading_whitening[k] * J_pose;
       const Eigen::Matrix2d L = reading_whitening[k] * J_landmark;
@@ -177,6 +186,22 @@ struct Problem {
       add_block(l, l, w * L.transpose() * L);
       g.segment<3>(p) += w * P.transpose() * r;
       g.segment<2>(l) += w * L.transpose() * r;
+      if (graph.readings[k].offset >= 0) {
+        const Eigen::Matrix2d& O = reading_whitening[k];  // d r / d offset
+        const Eigen::Index o = error_offset(graph.readings[k].offset);
+        add_block(o, o, w * O.transpose() * O);
+        add_block(o, p, w * O.transpose() * P);
+        add_block(p, o, w * P.transpose() * O);
+        add_block(o, l, w * O.transpose() * L);
+        add_block(l, o, w * L.transpose() * O);
+        g.segment<2>(o) += w * O.transpose() * r;
+      }
+    }
+    for (std::size_t o = 0; o < offsets.size(); ++o) {
+      const Eigen::Matrix2d& W = offset_whitening[o];
+      const Eigen::Index i = error_offset(static_cast<int>(o));
+      add_block(i, i, W.transpose() * W);
+      g.segment<2>(i) += W.transpose() * (W * offsets[o]);
     }
     H.resize(size(), size());
     H.setFromTriplets(triplets.begin(), triplets.end());
@@ -196,7 +221,7 @@ void validate(const LandmarkGraph& graph) {
   for (std::size_t k = 0; k < graph.readings.size(); ++k) {
     const GraphRangeBearingFactor& f = graph.readings[k];
     if (!pose_ok(f.pose) || f.landmark < 0 || static_cast<std::size_t>(f.landmark) >= graph.landmarks.size() ||
-        !f.z.allFinite()) {
+        !f.z.allFinite() || f.offset < -1 || (f.offset >= 0 && static_cast<std::size_t>(f.offset) >= graph.offsets.size())) {
       throw std::invalid_argument(fmt::format("smooth_landmark_graph: reading {} (pose {}, landmark {}) is invalid", k,
                                               f.pose, f.landmark));
     }
@@ -224,8 +249,12 @@ void validate(const LandmarkGraph& graph) {
 
 LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const LandmarkGraphOptions& options) {
   validate(graph);
-  Problem problem{graph, options, {}, {}, whitening<3>(graph.prior_covariance, "prior", 0), {}, {},
-                  static_cast<Eigen::Index>(graph.poses.size()), static_cast<Eigen::Index>(graph.landmarks.size())};
+  Problem problem{graph, options, {}, {}, whitening<3>(graph.prior_covariance, "prior", 0), {}, {}, {},
+                  static_cast<Eigen::Index>(graph.poses.size()), static_cast<Eigen::Index>(graph.landmarks.size()),
+                  static_cast<Eigen::Index>(graph.offsets.size())};
+  for (std::size_t o = 0; o < graph.offsets.size(); ++o) {
+    problem.offset_whitening.push_back(whitening<2>(graph.offsets[o], "offset", o));
+  }
   for (std::size_t k = 0; k < graph.odometry.size(); ++k) {
     problem.odometry_whitening.push_back(whitening<3>(graph.odometry[k].covariance, "odometry factor", k));
   }
@@ -239,8 +268,9 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
     problem.landmark_prior_whitening.push_back(whitening<2>(graph.landmark_priors[k].covariance, "landmark prior", k));
   }
 
-  LandmarkGraphSolution out{graph.poses, graph.landmarks, 0.0, 0.0, 0};
-  double cost = problem.cost(out.poses, out.landmarks);
+  LandmarkGraphSolution out{graph.poses, graph.landmarks,
+                            std::vector<Eigen::Vector2d>(graph.offsets.size(), Eigen::Vector2d::Zero()), 0.0, 0.0, 0};
+  double cost = problem.cost(out.poses, out.landmarks, out.offsets);
   out.initial_cost = cost;
   double lambda = 1e-4;
   Eigen::SparseMatrix<double> H;
@@ -248,7 +278,7 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
   bool pattern_known = false;
   for (int iteration = 0; iteration < options.max_iterations; ++iteration) {
-    problem.normal_equations(out.poses, out.landmarks, H, g);
+    problem.normal_equations(out.poses, out.landmarks, out.offsets, H, g);
     // A landmark or pose nothing constrains has a zero diagonal: the small absolute
     // damping keeps the system solvable (and leaves that variable where it is).
     const Eigen::VectorXd diagonal = H.diagonal();
@@ -273,11 +303,14 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
         poses[i].z() = wrap_angle(poses[i].z());
       }
       for (std::size_t l = 0; l < map.size(); ++l) map[l] += dx.segment<2>(problem.landmark_offset(static_cast<int>(l)));
-      const double next = problem.cost(poses, map);
+      std::vector<Eigen::Vector2d> offsets = out.offsets;
+      for (std::size_t o = 0; o < offsets.size(); ++o) offsets[o] += dx.segment<2>(problem.error_offset(static_cast<int>(o)));
+      const double next = problem.cost(poses, map, offsets);
       if (std::isfinite(next) && next <= cost) {
         accepted = true;
         out.poses = std::move(poses);
         out.landmarks = std::move(map);
+        out.offsets = std::move(offsets);
         const double decrease = cost - next;
         cost = next;
         lambda = std::max(lambda / 3.0, 1e-9);

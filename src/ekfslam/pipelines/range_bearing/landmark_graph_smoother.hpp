@@ -30,6 +30,10 @@ struct GraphRangeBearingFactor {
   int landmark = 0;
   Eigen::Vector2d z = Eigen::Vector2d::Zero();  ///< (range, bearing)
   Eigen::Matrix2d covariance = Eigen::Matrix2d::Identity();
+  /// A shared error offset this reading carries (index into LandmarkGraph::offsets), or
+  /// -1: z = h(pose, landmark) + offset + noise. Readings whose errors are correlated
+  /// (a camera's, over seconds) share one, so a common error is charged once.
+  int offset = -1;
 };
 
 /// A prior on one pose or one landmark (e.g. to hold the boundary of a window fixed).
@@ -53,6 +57,8 @@ struct LandmarkGraph {
   std::vector<GraphOdometryFactor> odometry;
   std::vector<GraphRangeBearingFactor> readings;
   std::vector<GraphPosePrior> pose_priors;          ///< besides the one on pose 0
+  /// Zero-mean prior covariance of each shared error offset (a variable, estimated).
+  std::vector<Eigen::Matrix2d> offsets;
   std::vector<GraphLandmarkPrior> landmark_priors;
   models::RangeBearingSensor sensor;
 };
@@ -69,6 +75,7 @@ struct LandmarkGraphOptions {
 struct LandmarkGraphSolution {
   std::vector<Eigen::Vector3d> poses;
   std::vector<Eigen::Vector2d> landmarks;
+  std::vector<Eigen::Vector2d> offsets;
   double initial_cost = 0.0;  ///< robust cost (sum of squared whitened residuals, Huber)
   double final_cost = 0.0;
   int iterations = 0;

@@ -154,6 +154,33 @@ TEST(LandmarkGraphSmoother, HuberWeightKeepsGrossOutliersFromMovingTheMap) {
   EXPECT_LT(robust_shift, 0.25 * plain_shift) << "plain " << plain_shift;
 }
 
+TEST(LandmarkGraphSmoother, SharedOffsetAbsorbsACommonReadingError) {
+  // Every reading of landmark 0 reads 0.2 m long (a correlated camera error). With one
+  // offset shared by those readings (prior sigma 0.3 m), the smoother estimates the error
+  // instead of moving the landmark: the landmark stays nearer where it is without the
+  // error than it does without the offset, and the offset reads near 0.2 m.
+  SimulatedLoop sim = simulate_loop(13, 400);
+  const Eigen::Vector2d clean = smooth_landmark_graph(sim.graph).landmarks[0];
+  for (auto& r : sim.graph.readings) {
+    if (r.landmark == 0) r.z.x() += 0.2;
+  }
+  // Measured against the solution without the error (the estimate's own error aside).
+  const double without = (smooth_landmark_graph(sim.graph).landmarks[0] - clean).norm();
+  LandmarkGraph with = sim.graph;
+  with.offsets.push_back(Eigen::Vector2d(0.09, 1e-4).asDiagonal());
+  for (auto& r : with.readings) {
+    if (r.landmark == 0) r.offset = 0;
+  }
+  const LandmarkGraphSolution solution = smooth_landmark_graph(with);
+  const double shift = (solution.landmarks[0] - clean).norm();
+  ASSERT_EQ(solution.offsets.size(), 1u);
+  EXPECT_NEAR(solution.offsets[0].x(), 0.2, 0.05);
+  EXPECT_LT(shift, 0.5 * without) << "without the offset " << without;
+  LandmarkGraph bad = with;
+  bad.readings.front().offset = 5;
+  EXPECT_THROW(smooth_landmark_graph(bad), std::invalid_argument);
+}
+
 TEST(LandmarkGraphSmoother, RejectsBadInput) {
   LandmarkGraph empty;
   EXPECT_THROW(smooth_landmark_graph(empty), std::invalid_argument);
