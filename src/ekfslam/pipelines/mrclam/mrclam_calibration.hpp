@@ -69,6 +69,11 @@ struct MrclamNoiseModel {
   double odometry_window = 0.0;
 
   double range_sigma(double range) const { return range_sigma0 + range_sigma_slope * range; }
+  /// Noise covariance of one corrected reading z = (range, bearing).
+  Eigen::Matrix2d reading_covariance(const Eigen::Vector2d& z) const {
+    const double sr = range_sigma(z.x());
+    return Eigen::Vector2d(sr * sr, bearing_sigma * bearing_sigma).asDiagonal();
+  }
   /// The range a reading (range, bearing) stands for, with the systematic error removed.
   double corrected_range(double range, double bearing) const {
     return (range - range_bias0) / (1.0 + range_scale + range_bearing_coeff * bearing * bearing);

@@ -66,6 +66,13 @@ void share_correlated_errors(LandmarkGraph& graph, const std::vector<double>& ti
   }
 }
 
+// The odometry into `scan`, from graph node `from` to the next. A floor of 1 mm and
+// 1 mrad: a short interval's covariance is nearly singular (no sideways motion in the
+// unicycle model), which would make the problem stiff.
+GraphOdometryFactor odometry_factor(const MrclamScanRecord& scan, int from) {
+  return {from, from + 1, scan.odometry_delta, scan.odometry_covariance + Eigen::Matrix3d::Identity() * 1e-6};
+}
+
 // The M step: every scan's pose and every labelled landmark, smoothed.
 double smooth(const MrclamRefinementInput& input, const MrclamReadingLabels& labels,
               std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses,
@@ -85,10 +92,7 @@ double smooth(const MrclamRefinementInput& input, const MrclamReadingLabels& lab
   }
   for (std::size_t s = 0; s < input.scans.size(); ++s) {
     const MrclamScanRecord& scan = input.scans[s];
-    // A floor of 1 mm and 1 mrad: a short interval's covariance is nearly singular (no
-    // sideways motion in the unicycle model), which would make the problem stiff.
-    const Eigen::Matrix3d covariance = scan.odometry_covariance + Eigen::Matrix3d::Identity() * 1e-6;
-    graph.odometry.push_back({static_cast<int>(s), static_cast<int>(s + 1), scan.odometry_delta, covariance});
+    graph.odometry.push_back(odometry_factor(scan, static_cast<int>(s)));
     for (std::size_t k = 0; k < scan.z.size(); ++k) {
       const auto it = index.find(labels[s][k]);
       if (it == index.end()) continue;
@@ -240,10 +244,7 @@ double window_cost(const MrclamRefinementInput& input, const MrclamReadingLabels
   for (std::size_t s = first; s <= last; ++s) graph.poses.push_back(poses[s]);
   const bool closed = last + 1 < poses.size();
   if (closed) graph.poses.push_back(poses[last + 1]);
-  const auto odometry = [&](std::size_t s, int from) {
-    graph.odometry.push_back({from, from + 1, input.scans[s].odometry_delta,
-                              Eigen::Matrix3d(input.scans[s].odometry_covariance + Eigen::Matrix3d::Identity() * 1e-6)});
-  };
+  const auto odometry = [&](std::size_t s, int from) { graph.odometry.push_back(odometry_factor(input.scans[s], from)); };
   for (std::size_t s = first; s <= last; ++s) odometry(s, static_cast<int>(s - first));
   if (closed) {
     odometry(last + 1, static_cast<int>(last + 1 - first));

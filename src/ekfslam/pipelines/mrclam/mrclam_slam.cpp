@@ -886,10 +886,7 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
 
   RangeBearingSlamConfig config;
   config.gate_probability = options.gate_probability;
-  config.measurement_noise = [noise](const Eigen::Vector2d& z) {
-    const double sr = noise.range_sigma(z.x());
-    return Eigen::Vector2d(sr * sr, noise.bearing_sigma * noise.bearing_sigma).asDiagonal().toDenseMatrix();
-  };
+  config.measurement_noise = [noise](const Eigen::Vector2d& z) { return noise.reading_covariance(z); };
   // The camera sees about +-30 deg out to ~6 m (checked on the data: no sighting
   // beyond 6.2 m or 31 deg); landmarks predicted outside it are not candidates.
   config.max_range = 6.5;
@@ -1263,10 +1260,7 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
     for (const auto& l : dataset.landmarks) input.landmarks.emplace_back(l.subject, l.position);
   }
   const MrclamNoiseModel noise = options.noise;
-  input.reading_noise = [noise](const Eigen::Vector2d& z) {
-    const double sr = noise.range_sigma(z.x());
-    return Eigen::Vector2d(sr * sr, noise.bearing_sigma * noise.bearing_sigma).asDiagonal().toDenseMatrix();
-  };
+  input.reading_noise = [noise](const Eigen::Vector2d& z) { return noise.reading_covariance(z); };
   input.error_correlation = {noise.range_error_correlation, noise.bearing_error_correlation};
   MrclamRefinementOptions refinement;
   refinement.shared_offsets = options.refinement_shared_offsets;
