@@ -495,7 +495,7 @@ TEST(MrclamMultiHypothesis, AbstentionHoldsBackAmbiguousReadingsOnRobot5) {
 
 // The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
 // 5 only, refined, and abstaining without the refinement. Measured: the beam 4.50 %
-// wrong, aligned ATE ratio 0.82 to known (stop 12's one-reading scoring: 5.1 %, 1.00).
+// wrong (stop 12's one-reading scoring: 5.1 %), refined 2.37 %, aligned ATE ratio 0.92.
 TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   constexpr int kRobot = 5;
   const RobotFigures known = evaluate(kRobot, {}, {}, false);
