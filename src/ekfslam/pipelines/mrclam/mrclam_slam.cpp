@@ -1197,7 +1197,8 @@ MrclamSlamResult run(const MrclamDataset& dataset, int robot, const MrclamSlamOp
     if (majority[id] != subject) ++result.wrong_associations;
   }
   for (MrclamAssociationRecord& record : result.association_log) {
-    record.landmark_label = majority[record.landmark];
+    const auto label = majority.find(record.landmark);  // a refinement-held reading has no landmark
+    record.landmark_label = label != majority.end() ? label->second : -1;
     record.wrong = !record.started_landmark && !record.withheld && record.landmark_label != record.subject;
   }
   if (final_slam.filter().has_landmark(kCameraCalibrationId)) {
