@@ -495,13 +495,17 @@ TEST(MrclamMultiHypothesis, AbstentionHoldsBackAmbiguousReadingsOnRobot5) {
 
 // The sanitizer pass's version (label sanitizer_subset): four hypotheses, JCBB, robot
 // 5 only, refined, and abstaining without the refinement. Measured: the beam 4.50 %
-// wrong (stop 12's one-reading scoring: 5.1 %), refined 2.37 %, aligned ATE ratio 0.92.
+// wrong (stop 12's one-reading scoring: 5.1 %), refined (EM only) 3.21 %, aligned ATE
+// ratio 0.93.
 TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   constexpr int kRobot = 5;
   const RobotFigures known = evaluate(kRobot, {}, {}, false);
   MrclamSlamOptions options;
   options.association = MrclamAssociation::kJcbb;
   options.hypotheses = 4;
+  // EM only: the flips' thousands of window solves take minutes under the sanitizers;
+  // MrclamRefinement.* runs the flip path there on the simulated pairs.
+  options.refinement_flip_sweeps = 0;
   const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
   ASSERT_GT(result.associated_readings, 4000);
   const double online_wrong = static_cast<double>(result.online_wrong_associations) /
