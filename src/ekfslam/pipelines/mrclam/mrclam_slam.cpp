@@ -51,6 +51,13 @@ namespace {
 // event corrected the pose, the heading column of F couples the new position to the
 // pose *before* that correction (its first estimate), so that the linearised system
 // keeps the unobservable global translation and rotation of EKF-SLAM unobservable.
+// The process noise of one odometry interval (G: the motion's Jacobian in the command).
+Eigen::Matrix3d odometry_process_noise(const Eigen::Matrix<double, 3, 2>& G, const Eigen::Vector2d& velocity, double dt,
+                                       const MrclamNoiseModel& noise) {
+  const Eigen::Vector2d variance = noise.odometry_noise_density(velocity) / dt;
+  return G * variance.asDiagonal() * G.transpose();
+}
+
 void predict(RangeBearingSlam& slam, const Eigen::Vector2d& velocity, double dt, const MrclamNoiseModel& noise,
              std::optional<Eigen::Vector3d>& first_estimate) {
   if (dt <= 0.0) return;
@@ -62,8 +69,7 @@ void predict(RangeBearingSlam& slam, const Eigen::Vector2d& velocity, double dt,
     F(1, 2) = next.x() - first_estimate->x();
     first_estimate.reset();
   }
-  const Eigen::Vector2d variance = noise.odometry_noise_density(velocity) / dt;
-  slam.predict(next, F, G * variance.asDiagonal() * G.transpose());
+  slam.predict(next, F, odometry_process_noise(G, velocity, dt, noise));
 }
 
 // The robot's time line with the odometry shifted by its latency: a reading logged at
@@ -299,8 +305,7 @@ class KnownAssociationUpdater {
     Eigen::Matrix<double, 3, 2> G;
     const Eigen::Vector3d next = models::unicycle_predict(odometry_pose_, velocity, dt, &F, &G);
     if (!pending_.empty() || !provisional_.empty()) {
-      const Eigen::Vector2d variance = noise.odometry_noise_density(velocity) / dt;
-      const Eigen::Matrix3d Q = G * variance.asDiagonal() * G.transpose();
+      const Eigen::Matrix3d Q = odometry_process_noise(G, velocity, dt, noise);
       for (auto& [id, pending] : pending_) {
         pending.relative_covariance = F * pending.relative_covariance * F.transpose() + Q;
       }
@@ -869,8 +874,7 @@ struct OdometrySinceScan {
     Eigen::Matrix3d F;
     Eigen::Matrix<double, 3, 2> G;
     delta = models::unicycle_predict(delta, velocity, dt, &F, &G);
-    const Eigen::Vector2d variance = noise.odometry_noise_density(velocity) / dt;
-    covariance = F * covariance * F.transpose() + G * variance.asDiagonal() * G.transpose();
+    covariance = F * covariance * F.transpose() + odometry_process_noise(G, velocity, dt, noise);
   }
 };
 
