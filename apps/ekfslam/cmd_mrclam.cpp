@@ -44,6 +44,9 @@ struct MrclamOptions {
   int refine_visit_flip_sweeps = 0;
   bool refine_from_barcodes = false;
   bool refine_shared_offsets = false;
+  double refine_odometry_variance_scale = 1.0;
+  double refine_reading_variance_scale = 1.0;
+  double refine_odometry_huber = 0.0;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -90,6 +93,9 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.refinement_visit_flip_sweeps = options.refine_visit_flip_sweeps;
   slam.refinement_from_barcodes = options.refine_from_barcodes;
   slam.refinement_shared_offsets = options.refine_shared_offsets;
+  slam.refinement_odometry_variance_scale = options.refine_odometry_variance_scale;
+  slam.refinement_reading_variance_scale = options.refine_reading_variance_scale;
+  slam.refinement_odometry_huber = options.refine_odometry_huber;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -112,6 +118,10 @@ void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& 
     refinement["rounds"] = result.refinement_rounds;
     refinement["labels_changed_per_round"] = result.refinement_changed;
     refinement["smoother_cost_per_round"] = result.refinement_cost;
+    refinement["smoother_odometry_cost_per_round"] = result.refinement_odometry_cost;
+    refinement["smoother_reading_cost_per_round"] = result.refinement_reading_cost;
+    refinement["paired_readings_per_round"] = result.refinement_paired;
+    refinement["scans"] = result.refinement_scans;
     refinement["landmarks_merged"] = result.refinement_merged;
     refinement["landmarks_dropped"] = result.refinement_dropped;
     refinement["flips_tried"] = result.refinement_flips_tried;
@@ -458,6 +468,18 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_flag("--refine-from-barcodes", options->refine_from_barcodes,
                 "Association refinement, diagnostic: start from the barcode labels and the surveyed map instead "
                 "of the beam's");
+  cmd->add_option("--refine-odometry-variance-scale", options->refine_odometry_variance_scale,
+                  "Association refinement: factor on the odometry's noise covariance in the smoother (1 = the "
+                  "filter's)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--refine-reading-variance-scale", options->refine_reading_variance_scale,
+                  "Association refinement: factor on the readings' noise covariance in the smoother and the pairing "
+                  "(1 = the filter's)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--refine-odometry-huber", options->refine_odometry_huber,
+                  "Association refinement: Huber threshold (sigmas) on the odometry factors of the smoother, so a "
+                  "slip is charged linearly (0 = plain least squares)")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--refine-merge-distance", options->refine_merge_distance,
                   "Association refinement: landmarks closer than this (m) are merged")
       ->capture_default_str();

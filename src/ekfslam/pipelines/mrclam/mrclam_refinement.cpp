@@ -30,11 +30,11 @@ void validate(const MrclamRefinementInput& input, const MrclamRefinementOptions&
   if (!(options.abstain_ratio > 1.0) || options.rounds < 1 || !(options.gate_probability > 0.0 && options.gate_probability < 1.0) ||
       options.merge_distance < 0.0 || options.min_readings < 1 || options.flip_sweeps < 0 ||
       !(options.neighbour_distance >= 0.0) || !(options.track_gap >= 0.0) || options.track_images < 1 ||
-      options.window_margin < 0) {
+      options.window_margin < 0 || !(options.odometry_variance_scale > 0.0) || !(options.reading_variance_scale > 0.0)) {
     throw std::invalid_argument(
         "refine_mrclam_associations: rounds >= 1, abstain ratio > 1, gate probability in (0, 1), merge distance >= 0 "
         "and min readings >= 1 are required, and flip sweeps, neighbour distance, track gap and window margin >= 0, "
-        "track images >= 1");
+        "track images >= 1, variance scales > 0");
   }
   if (!input.reading_noise) throw std::invalid_argument("refine_mrclam_associations: no reading noise model");
 }
@@ -66,6 +66,12 @@ void share_correlated_errors(LandmarkGraph& graph, const std::vector<double>& ti
   }
 }
 
+LandmarkGraphOptions smoother_options(const MrclamRefinementOptions& options) {
+  LandmarkGraphOptions smoother;
+  smoother.odometry_huber_threshold = options.odometry_huber_threshold;
+  return smoother;
+}
+
 // The odometry into `scan`, from graph node `from` to the next. A floor of 1 mm and
 // 1 mrad: a short interval's covariance is nearly singular (no sideways motion in the
 // unicycle model), which would make the problem stiff.
@@ -74,9 +80,9 @@ GraphOdometryFactor odometry_factor(const MrclamScanRecord& scan, int from) {
 }
 
 // The M step: every scan's pose and every labelled landmark, smoothed.
-double smooth(const MrclamRefinementInput& input, const MrclamReadingLabels& labels,
-              std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses,
-              const MrclamRefinementOptions& options) {
+LandmarkGraphSolution smooth_solution(const MrclamRefinementInput& input, const MrclamReadingLabels& labels,
+                                      std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses,
+                                      const MrclamRefinementOptions& options) {
   std::vector<double> times;
   std::vector<LandmarkId> reading_labels;
   LandmarkGraph graph;
@@ -102,10 +108,16 @@ double smooth(const MrclamRefinementInput& input, const MrclamReadingLabels& lab
     }
   }
   share_correlated_errors(graph, times, reading_labels, input.error_correlation, options);
-  const LandmarkGraphSolution solution = smooth_landmark_graph(graph);
+  LandmarkGraphSolution solution = smooth_landmark_graph(graph, smoother_options(options));
   poses.assign(solution.poses.begin() + 1, solution.poses.end());
   for (const auto& [id, i] : index) map[id] = solution.landmarks[static_cast<std::size_t>(i)];
-  return solution.final_cost;
+  return solution;
+}
+
+double smooth(const MrclamRefinementInput& input, const MrclamReadingLabels& labels,
+              std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses,
+              const MrclamRefinementOptions& options) {
+  return smooth_solution(input, labels, map, poses, options).final_cost;
 }
 
 // The E step: each reading against every landmark from its scan's smoothed pose.
@@ -286,7 +298,7 @@ double window_cost(const MrclamRefinementInput& input, const MrclamReadingLabels
     }
   }
   share_correlated_errors(graph, times, reading_labels, input.error_correlation, options);
-  const LandmarkGraphSolution solution = smooth_landmark_graph(graph);
+  const LandmarkGraphSolution solution = smooth_landmark_graph(graph, smoother_options(options));
   window_poses.assign(solution.poses.begin() + 1, solution.poses.begin() + 1 + static_cast<std::ptrdiff_t>(last - first + 1));
   free_positions.clear();
   for (const auto& [id, i] : index) {
@@ -451,9 +463,14 @@ long flip_visits(const MrclamRefinementInput& input, MrclamReadingLabels& labels
 
 }  // namespace
 
-MrclamRefinementResult refine_mrclam_associations(const MrclamRefinementInput& input,
+MrclamRefinementResult refine_mrclam_associations(const MrclamRefinementInput& given,
                                                   const MrclamRefinementOptions& options) {
-  validate(input, options);
+  validate(given, options);
+  MrclamRefinementInput input = given;
+  for (auto& scan : input.scans) scan.odometry_covariance *= options.odometry_variance_scale;
+  input.reading_noise = [noise = given.reading_noise, scale = options.reading_variance_scale](const Eigen::Vector2d& z) {
+    return Eigen::Matrix2d(scale * noise(z));
+  };
   MrclamRefinementResult result;
   result.labels = input.labels;
   std::map<LandmarkId, Eigen::Vector2d> map(input.landmarks.begin(), input.landmarks.end());
@@ -467,7 +484,15 @@ MrclamRefinementResult refine_mrclam_associations(const MrclamRefinementInput& i
   const double margin = 2.0 * std::log(options.abstain_ratio);
   const auto expectation_maximisation = [&] {
     for (int round = 0; round < options.rounds; ++round) {
-      result.cost_per_round.push_back(smooth(input, result.labels, map, poses, options));
+      const LandmarkGraphSolution solution = smooth_solution(input, result.labels, map, poses, options);
+      result.cost_per_round.push_back(solution.final_cost);
+      result.odometry_cost_per_round.push_back(solution.odometry_cost);
+      result.reading_cost_per_round.push_back(solution.reading_cost);
+      long paired = 0;
+      for (const auto& row : result.labels) {
+        paired += static_cast<long>(std::count_if(row.begin(), row.end(), [&](LandmarkId l) { return map.contains(l); }));
+      }
+      result.paired_per_round.push_back(paired);
       const long changed = relabel(input, map, poses, gate, margin, result.labels);
       tidy(map, result.labels, options, result);
       result.changed_per_round.push_back(changed);

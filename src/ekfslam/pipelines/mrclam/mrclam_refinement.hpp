@@ -87,6 +87,12 @@ struct MrclamRefinementOptions {
   /// than `offset_gap` s apart, over at most `offset_duration` s, share an error offset
   /// (LandmarkGraph::offsets) carrying the correlated part of their noise.
   bool shared_offsets = false;
+  /// Factors on the odometry's and the readings' noise covariances in the smoother and
+  /// the pairing (1: the filter's noise model).
+  double odometry_variance_scale = 1.0;
+  double reading_variance_scale = 1.0;
+  /// Huber threshold on the odometry factors' whitened residuals (sigmas; <= 0: off).
+  double odometry_huber_threshold = 0.0;
   double offset_gap = 2.0;
   double offset_duration = 10.0;
 };
@@ -98,6 +104,11 @@ struct MrclamRefinementResult {
   int rounds = 0;
   std::vector<long> changed_per_round;  ///< labels that changed in each E step
   std::vector<double> cost_per_round;   ///< the smoother's (robust) cost in each M step
+  /// Its odometry and reading terms, and the readings paired in it (the reading term
+  /// has 2 per reading, the odometry term 3 per scan: the degrees of freedom to hold
+  /// them against, less the 3 per scan and 2 per landmark the fit takes).
+  std::vector<double> odometry_cost_per_round, reading_cost_per_round;
+  std::vector<long> paired_per_round;
   long held = 0;                        ///< readings without a label at the end
   long merged = 0, dropped = 0;         ///< landmarks merged into another, dropped
   long flips_tried = 0, flips_kept = 0; ///< chain flipping over tracks

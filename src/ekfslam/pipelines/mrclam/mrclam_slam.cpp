@@ -1275,6 +1275,9 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
   refinement.merge_distance = options.refinement_merge_distance;
   refinement.flip_sweeps = options.refinement_flip_sweeps;
   refinement.visit_flip_sweeps = options.refinement_visit_flip_sweeps;
+  refinement.odometry_variance_scale = options.refinement_odometry_variance_scale;
+  refinement.reading_variance_scale = options.refinement_reading_variance_scale;
+  refinement.odometry_huber_threshold = options.refinement_odometry_huber;
   const MrclamRefinementResult refined = refine_mrclam_associations(input, refinement);
 
   MrclamSlamOptions final_options = options;
@@ -1290,6 +1293,10 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
   result.refinement_rounds = refined.rounds;
   result.refinement_changed = refined.changed_per_round;
   result.refinement_cost = refined.cost_per_round;
+  result.refinement_odometry_cost = refined.odometry_cost_per_round;
+  result.refinement_reading_cost = refined.reading_cost_per_round;
+  result.refinement_paired = refined.paired_per_round;
+  result.refinement_scans = static_cast<long>(input.scans.size());
   result.refinement_merged = refined.merged;
   result.refinement_dropped = refined.dropped;
   result.refinement_flips_tried = refined.flips_tried;

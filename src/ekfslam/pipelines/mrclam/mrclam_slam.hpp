@@ -159,6 +159,12 @@ struct MrclamSlamOptions {
   /// Refinement: correlated camera errors as offsets shared by a landmark's readings
   /// close in time (MrclamRefinementOptions::shared_offsets).
   bool refinement_shared_offsets = false;
+  /// Refinement: factors on the odometry's and the readings' noise covariances
+  /// (MrclamRefinementOptions::*_variance_scale).
+  double refinement_odometry_variance_scale = 1.0;
+  double refinement_reading_variance_scale = 1.0;
+  /// Refinement: Huber threshold on the odometry factors (MrclamRefinementOptions).
+  double refinement_odometry_huber = 0.0;
   /// Diagnostic: also run the hypothesis that follows the barcodes, scored alike
   /// (MrclamSlamResult::barcode_hypothesis_cost).
   bool score_barcode_hypothesis = false;
@@ -255,6 +261,10 @@ struct MrclamSlamResult {
   int refinement_rounds = 0;
   std::vector<long> refinement_changed;  ///< labels changed per round
   std::vector<double> refinement_cost;   ///< the smoother's cost per round
+  /// Its odometry and reading terms per round, the readings paired in each, the scans.
+  std::vector<double> refinement_odometry_cost, refinement_reading_cost;
+  std::vector<long> refinement_paired;
+  long refinement_scans = 0;
   long refinement_merged = 0, refinement_dropped = 0;
   long refinement_flips_tried = 0, refinement_flips_kept = 0;
   long refinement_visit_flips_tried = 0, refinement_visit_flips_kept = 0;

@@ -120,14 +120,27 @@ struct Problem {
     for (std::size_t k = 0; k < graph.landmark_priors.size(); ++k) {
       total += (landmark_prior_whitening[k] * landmark_prior_residual(map, k)).squaredNorm();
     }
+    total += odometry_cost(poses) + reading_cost(poses, map, offsets);
+    for (std::size_t o = 0; o < offsets.size(); ++o) total += (offset_whitening[o] * offsets[o]).squaredNorm();
+    return total;
+  }
+
+  double odometry_cost(const std::vector<Eigen::Vector3d>& poses) const {
+    double total = 0.0;
     for (std::size_t k = 0; k < graph.odometry.size(); ++k) {
-      total += (odometry_whitening[k] * odometry_residual(poses, k, nullptr, nullptr)).squaredNorm();
+      const double s = (odometry_whitening[k] * odometry_residual(poses, k, nullptr, nullptr)).squaredNorm();
+      total += huber_cost(s, options.odometry_huber_threshold);
     }
+    return total;
+  }
+
+  double reading_cost(const std::vector<Eigen::Vector3d>& poses, const std::vector<Eigen::Vector2d>& map,
+                      const std::vector<Eigen::Vector2d>& offsets) const {
+    double total = 0.0;
     for (std::size_t k = 0; k < graph.readings.size(); ++k) {
       const double s = (reading_whitening[k] * reading_residual(poses, map, offsets, k, nullptr, nullptr)).squaredNorm();
       total += huber_cost(s, options.huber_threshold);
     }
-    for (std::size_t o = 0; o < offsets.size(); ++o) total += (offset_whitening[o] * offsets[o]).squaredNorm();
     return total;
   }
 
@@ -163,14 +176,15 @@ struct Problem {
     for (std::size_t k = 0; k < graph.odometry.size(); ++k) {
       Eigen::Matrix3d J_a, J_b;
       const Eigen::Vector3d r = odometry_whitening[k] * odometry_residual(poses, k, &J_a, &J_b);
+      const double w = huber_weight(r.squaredNorm(), options.odometry_huber_threshold);
       const Eigen::Matrix3d A = odometry_whitening[k] * J_a, B = odometry_whitening[k] * J_b;
       const Eigen::Index a = 3 * graph.odometry[k].from, b = 3 * graph.odometry[k].to;
-      add_block(a, a, A.transpose() * A);
-      add_block(a, b, A.transpose() * B);
-      add_block(b, a, B.transpose() * A);
-      add_block(b, b, B.transpose() * B);
-      g.segment<3>(a) += A.transpose() * r;
-      g.segment<3>(b) += B.transpose() * r;
+      add_block(a, a, w * A.transpose() * A);
+      add_block(a, b, w * A.transpose() * B);
+      add_block(b, a, w * B.transpose() * A);
+      add_block(b, b, w * B.transpose() * B);
+      g.segment<3>(a) += w * A.transpose() * r;
+      g.segment<3>(b) += w * B.transpose() * r;
     }
     for (std::size_t k = 0; k < graph.readings.size(); ++k) {
       Eigen::Matrix<double, 2, 3> J_pose;
@@ -268,8 +282,16 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
     problem.landmark_prior_whitening.push_back(whitening<2>(graph.landmark_priors[k].covariance, "landmark prior", k));
   }
 
-  LandmarkGraphSolution out{graph.poses, graph.landmarks,
-                            std::vector<Eigen::Vector2d>(graph.offsets.size(), Eigen::Vector2d::Zero()), 0.0, 0.0, 0};
+  LandmarkGraphSolution out;
+  out.poses = graph.poses;
+  out.landmarks = graph.landmarks;
+  out.offsets.assign(graph.offsets.size(), Eigen::Vector2d::Zero());
+  const auto finish = [&](double final_cost) {
+    out.final_cost = final_cost;
+    out.odometry_cost = problem.odometry_cost(out.poses);
+    out.reading_cost = problem.reading_cost(out.poses, out.landmarks, out.offsets);
+    return out;
+  };
   double cost = problem.cost(out.poses, out.landmarks, out.offsets);
   out.initial_cost = cost;
   double lambda = 1e-4;
@@ -316,8 +338,7 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
         lambda = std::max(lambda / 3.0, 1e-9);
         out.iterations = iteration + 1;
         if (decrease <= options.relative_tolerance * std::max(cost, 1.0)) {
-          out.final_cost = cost;
-          return out;
+          return finish(cost);
         }
       } else {
         lambda *= 5.0;
@@ -325,8 +346,7 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
     }
     if (!accepted) break;
   }
-  out.final_cost = cost;
-  return out;
+  return finish(cost);
 }
 
 }  // namespace ekfslam::pipelines

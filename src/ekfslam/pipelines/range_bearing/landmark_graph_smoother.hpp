@@ -68,6 +68,10 @@ struct LandmarkGraphOptions {
   /// Huber threshold on a reading's whitened residual norm (sigmas); <= 0: plain least
   /// squares. 2.45 is the 95 % point of a 2-dof chi.
   double huber_threshold = 2.45;
+  /// The same on an odometry factor's whitened residual; <= 0 (default): plain least
+  /// squares. A slip or a collision is a gross odometry error: quadratically charged,
+  /// the cheapest explanation can be to relabel the landmarks seen around it.
+  double odometry_huber_threshold = 0.0;
   /// Stop when the relative cost decrease falls below this.
   double relative_tolerance = 1e-7;
 };
@@ -78,6 +82,10 @@ struct LandmarkGraphSolution {
   std::vector<Eigen::Vector2d> offsets;
   double initial_cost = 0.0;  ///< robust cost (sum of squared whitened residuals, Huber)
   double final_cost = 0.0;
+  /// The final cost's odometry and (robust) reading terms: against their degrees of
+  /// freedom they tell whether each noise model is too loose or too tight.
+  double odometry_cost = 0.0;
+  double reading_cost = 0.0;
   int iterations = 0;
 };
 

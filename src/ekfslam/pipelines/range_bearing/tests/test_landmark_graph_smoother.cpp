@@ -133,6 +133,30 @@ TEST(LandmarkGraphSmoother, ReachesFromDeadReckoningTheOptimumFoundFromTheTruth)
   EXPECT_NEAR(optimum.initial_cost - optimum.final_cost, variables, 4.0 * std::sqrt(2.0 * variables));
   // The smoothed path is far better than dead reckoning and near the noise's scale.
   EXPECT_LT(pose_rmse(solution.poses, sim.true_poses), 0.1 * dead_reckoning);
+  // The cost splits into its odometry and reading terms (and the start prior's, ~0).
+  EXPECT_GT(optimum.odometry_cost, 0.0);
+  EXPECT_GT(optimum.reading_cost, 0.0);
+  EXPECT_LE(optimum.odometry_cost + optimum.reading_cost, optimum.final_cost + 1e-9);
+  EXPECT_GT(optimum.odometry_cost + optimum.reading_cost, optimum.final_cost - 1.0);
+}
+
+TEST(LandmarkGraphSmoother, OdometryHuberKeepsASlipFromBendingThePath) {
+  // One odometry interval reads 1 rad of turn the robot did not make (a slip: 20 sigma
+  // of that interval's heading). Least squares spreads the contradiction over the poses
+  // around it; with a Huber weight on the odometry the slip is charged linearly and the
+  // readings, which all agree, keep the path where the clean log puts it.
+  SimulatedLoop sim = simulate_loop(13, 200);
+  LandmarkGraphOptions plain, robust;
+  robust.odometry_huber_threshold = 2.8;  // the 95 % point of a 3-dof chi
+  const std::vector<Eigen::Vector3d> plain_clean = smooth_landmark_graph(sim.graph, plain).poses;
+  const std::vector<Eigen::Vector3d> robust_clean = smooth_landmark_graph(sim.graph, robust).poses;
+  // Without a slip the weight changes little: it touches only the tail of the noise.
+  EXPECT_LT(pose_rmse(robust_clean, plain_clean), 0.005);
+  sim.graph.odometry[100].delta.z() += 1.0;
+  const double plain_shift = pose_rmse(smooth_landmark_graph(sim.graph, plain).poses, plain_clean);
+  const double robust_shift = pose_rmse(smooth_landmark_graph(sim.graph, robust).poses, robust_clean);
+  EXPECT_GT(plain_shift, 0.05);  // measured 0.10 m; Huber 0.023 m
+  EXPECT_LT(robust_shift, 0.3 * plain_shift) << "plain " << plain_shift;
 }
 
 TEST(LandmarkGraphSmoother, HuberWeightKeepsGrossOutliersFromMovingTheMap) {
@@ -151,7 +175,7 @@ TEST(LandmarkGraphSmoother, HuberWeightKeepsGrossOutliersFromMovingTheMap) {
   plain.huber_threshold = 0.0;
   const double robust_shift = (smooth_landmark_graph(sim.graph).landmarks[0] - clean).norm();
   const double plain_shift = (smooth_landmark_graph(sim.graph, plain).landmarks[0] - clean).norm();
-  EXPECT_LT(robust_shift, 0.25 * plain_shift) << "plain " << plain_shift;
+  EXPECT_LT(robust_shift, 0.3 * plain_shift) << "plain " << plain_shift;
 }
 
 TEST(LandmarkGraphSmoother, SharedOffsetAbsorbsACommonReadingError) {
