@@ -47,6 +47,7 @@ struct MrclamOptions {
   double refine_odometry_variance_scale = 1.0;
   double refine_reading_variance_scale = 1.0;
   double refine_odometry_huber = 0.0;
+  double refine_ambiguity_ratio = 30.0;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -96,6 +97,7 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.refinement_odometry_variance_scale = options.refine_odometry_variance_scale;
   slam.refinement_reading_variance_scale = options.refine_reading_variance_scale;
   slam.refinement_odometry_huber = options.refine_odometry_huber;
+  slam.refinement_ambiguity_ratio = options.refine_ambiguity_ratio;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -122,6 +124,7 @@ void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& 
     refinement["smoother_reading_cost_per_round"] = result.refinement_reading_cost;
     refinement["paired_readings_per_round"] = result.refinement_paired;
     refinement["scans"] = result.refinement_scans;
+    refinement["ambiguous_held"] = result.refinement_ambiguous_held;
     refinement["landmarks_merged"] = result.refinement_merged;
     refinement["landmarks_dropped"] = result.refinement_dropped;
     refinement["flips_tried"] = result.refinement_flips_tried;
@@ -479,6 +482,10 @@ void register_mrclam_command(CLI::App& app) {
   cmd->add_option("--refine-odometry-huber", options->refine_odometry_huber,
                   "Association refinement: Huber threshold (sigmas) on the odometry factors of the smoother, so a "
                   "slip is charged linearly (0 = plain least squares)")
+      ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--refine-ambiguity-ratio", options->refine_ambiguity_ratio,
+                  "Association refinement: after the last round, hold every reading that a relabelling of its track "
+                  "within this likelihood ratio of the result labels otherwise (0 = off)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_option("--refine-merge-distance", options->refine_merge_distance,
                   "Association refinement: landmarks closer than this (m) are merged")

@@ -30,11 +30,12 @@ void validate(const MrclamRefinementInput& input, const MrclamRefinementOptions&
   if (!(options.abstain_ratio > 1.0) || options.rounds < 1 || !(options.gate_probability > 0.0 && options.gate_probability < 1.0) ||
       options.merge_distance < 0.0 || options.min_readings < 1 || options.flip_sweeps < 0 ||
       !(options.neighbour_distance >= 0.0) || !(options.track_gap >= 0.0) || options.track_images < 1 ||
-      options.window_margin < 0 || !(options.odometry_variance_scale > 0.0) || !(options.reading_variance_scale > 0.0)) {
+      options.window_margin < 0 || !(options.ambiguity_ratio == 0.0 || options.ambiguity_ratio > 1.0) ||
+      !(options.odometry_variance_scale > 0.0) || !(options.reading_variance_scale > 0.0)) {
     throw std::invalid_argument(
         "refine_mrclam_associations: rounds >= 1, abstain ratio > 1, gate probability in (0, 1), merge distance >= 0 "
         "and min readings >= 1 are required, and flip sweeps, neighbour distance, track gap and window margin >= 0, "
-        "track images >= 1, variance scales > 0");
+        "track images >= 1, variance scales > 0, ambiguity ratio 0 or > 1");
   }
   if (!input.reading_noise) throw std::invalid_argument("refine_mrclam_associations: no reading noise model");
 }
@@ -307,10 +308,13 @@ double window_cost(const MrclamRefinementInput& input, const MrclamReadingLabels
   return solution.final_cost;
 }
 
-// One sweep of chain flipping; returns the swaps kept.
+// One sweep of chain flipping; returns the swaps kept. With `ambiguous`, nothing is
+// flipped: a reading is marked there when an alternative labelling of a track within the
+// likelihood ratio `options.ambiguity_ratio` of the current one labels it differently.
 long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
                 std::map<LandmarkId, Eigen::Vector2d>& map, std::vector<Eigen::Vector3d>& poses,
-                const MrclamRefinementOptions& options, MrclamRefinementResult& result) {
+                const MrclamRefinementOptions& options, MrclamRefinementResult& result,
+                std::vector<std::vector<bool>>* ambiguous = nullptr) {
   const double gate = chi_square_quantile(options.gate_probability, 2.0);
   const double margin = 2.0 * std::log(options.abstain_ratio);
   // A held reading is scored as at the gate, as an outlier would be: holding a reading
@@ -361,6 +365,16 @@ long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
       }
       const double cost = window_cost(input, relabelled, map, poses, first, last, cluster, options, window_poses, positions) +
                           held_in(relabelled, first, last);
+      if (ambiguous != nullptr) {
+        if (cost < current + 2.0 * std::log(options.ambiguity_ratio)) {
+          for (std::size_t s = first; s <= last; ++s) {
+            for (std::size_t k = 0; k < labels[s].size(); ++k) {
+              if (relabelled[s][k] != labels[s][k]) (*ambiguous)[s][k] = true;
+            }
+          }
+        }
+        continue;
+      }
       // 1 unit of -2 log likelihood: below it a swap is noise, and churning.
       if (cost < best - 1.0) {
         best = cost;
@@ -508,6 +522,19 @@ MrclamRefinementResult refine_mrclam_associations(const MrclamRefinementInput& g
   for (int sweep = 0; sweep < options.visit_flip_sweeps; ++sweep) {
     if (flip_visits(input, result.labels, map, poses, options, result) == 0) break;
     expectation_maximisation();
+  }
+  if (options.ambiguity_ratio > 0.0) {
+    std::vector<std::vector<bool>> ambiguous;
+    for (const auto& row : result.labels) ambiguous.emplace_back(row.size(), false);
+    flip_sweep(input, result.labels, map, poses, options, result, &ambiguous);
+    for (std::size_t s = 0; s < ambiguous.size(); ++s) {
+      for (std::size_t k = 0; k < ambiguous[s].size(); ++k) {
+        if (ambiguous[s][k] && result.labels[s][k] != kHeldReading) {
+          result.labels[s][k] = kHeldReading;
+          ++result.ambiguous_held;
+        }
+      }
+    }
   }
   for (const auto& row : result.labels) {
     for (const LandmarkId label : row) result.held += label == kHeldReading ? 1 : 0;

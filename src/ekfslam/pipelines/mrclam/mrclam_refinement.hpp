@@ -91,6 +91,12 @@ struct MrclamRefinementOptions {
   /// the pairing (1: the filter's noise model).
   double odometry_variance_scale = 1.0;
   double reading_variance_scale = 1.0;
+  /// After the last round, hold the readings the data do not decide: for every track, the
+  /// relabellings chain flipping tries (re-paired and re-fitted as there); a reading that
+  /// one within this likelihood ratio of the current labelling labels otherwise is held
+  /// (0: off). Dellaert et al. sample such alternatives (MCMC) for the posterior of each
+  /// label; the window costs compare the main ones directly.
+  double ambiguity_ratio = 0.0;
   /// Huber threshold on the odometry factors' whitened residuals (sigmas; <= 0: off).
   double odometry_huber_threshold = 0.0;
   double offset_gap = 2.0;
@@ -112,6 +118,7 @@ struct MrclamRefinementResult {
   long held = 0;                        ///< readings without a label at the end
   long merged = 0, dropped = 0;         ///< landmarks merged into another, dropped
   long flips_tried = 0, flips_kept = 0; ///< chain flipping over tracks
+  long ambiguous_held = 0;              ///< readings held by the ambiguity sweep
   long visit_flips_tried = 0, visit_flips_kept = 0;  ///< and over visits
 };
 

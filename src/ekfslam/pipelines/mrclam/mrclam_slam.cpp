@@ -1278,6 +1278,7 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
   refinement.odometry_variance_scale = options.refinement_odometry_variance_scale;
   refinement.reading_variance_scale = options.refinement_reading_variance_scale;
   refinement.odometry_huber_threshold = options.refinement_odometry_huber;
+  refinement.ambiguity_ratio = options.refinement_ambiguity_ratio;
   const MrclamRefinementResult refined = refine_mrclam_associations(input, refinement);
 
   MrclamSlamOptions final_options = options;
@@ -1297,6 +1298,7 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
   result.refinement_reading_cost = refined.reading_cost_per_round;
   result.refinement_paired = refined.paired_per_round;
   result.refinement_scans = static_cast<long>(input.scans.size());
+  result.refinement_ambiguous_held = refined.ambiguous_held;
   result.refinement_merged = refined.merged;
   result.refinement_dropped = refined.dropped;
   result.refinement_flips_tried = refined.flips_tried;

@@ -163,6 +163,9 @@ struct MrclamSlamOptions {
   /// (MrclamRefinementOptions::*_variance_scale).
   double refinement_odometry_variance_scale = 1.0;
   double refinement_reading_variance_scale = 1.0;
+  /// Refinement: hold readings an alternative labelling within this likelihood ratio
+  /// labels otherwise (MrclamRefinementOptions::ambiguity_ratio; 0 = off).
+  double refinement_ambiguity_ratio = 30.0;
   /// Refinement: Huber threshold on the odometry factors (MrclamRefinementOptions).
   double refinement_odometry_huber = 0.0;
   /// Diagnostic: also run the hypothesis that follows the barcodes, scored alike
@@ -265,6 +268,7 @@ struct MrclamSlamResult {
   std::vector<double> refinement_odometry_cost, refinement_reading_cost;
   std::vector<long> refinement_paired;
   long refinement_scans = 0;
+  long refinement_ambiguous_held = 0;
   long refinement_merged = 0, refinement_dropped = 0;
   long refinement_flips_tried = 0, refinement_flips_kept = 0;
   long refinement_visit_flips_tried = 0, refinement_visit_flips_kept = 0;

@@ -36,7 +36,7 @@ Eigen::Matrix2d camera_noise(const Eigen::Vector2d& z) {
 // three times, looking outwards, seen within 5 m and +-0.8 rad; 1800 images at 5 Hz. The starting labels: the true ones, except that for
 // the first 40 % of the run every reading of a pair's second member is labelled as the
 // first (an unmapped neighbour absorbed), and the map is the online-like mixture.
-SimulatedRun simulate(unsigned seed) {
+SimulatedRun simulate(unsigned seed, double spacing = 0.2, double bump = 0.0) {
   std::mt19937 rng(seed);
   std::normal_distribution<double> unit(0.0, 1.0);
   std::vector<Eigen::Vector2d> landmarks;
@@ -44,8 +44,8 @@ SimulatedRun simulate(unsigned seed) {
     const double angle = M_PI / 4 + pair * M_PI / 2;
     const Eigen::Vector2d centre(4.5 * std::cos(angle), 4.5 * std::sin(angle));
     const Eigen::Vector2d along(-std::sin(angle), std::cos(angle));
-    landmarks.push_back(centre - 0.1 * along);
-    landmarks.push_back(centre + 0.1 * along);
+    landmarks.push_back(centre - 0.5 * spacing * along);
+    landmarks.push_back(centre + 0.5 * spacing * along);
   }
   SimulatedRun sim;
   Eigen::Vector3d truth(3.0, 0.0, M_PI / 2);
@@ -66,6 +66,7 @@ SimulatedRun simulate(unsigned seed) {
     scan.odometry_delta = models::unicycle_predict(Eigen::Vector3d::Zero(), noisy, kImageInterval, &F, &G);
     scan.odometry_covariance = G * sigma_u.cwiseAbs2().asDiagonal() * G.transpose();
     truth = models::unicycle_predict(truth, control, kImageInterval);
+    if (image % 150 == 75) truth.z() += bump;  // a turn the odometry did not log (a slip)
     odometry = models::unicycle_predict(odometry, noisy, kImageInterval);
     scan.pose = odometry;
     // The camera looks outwards, to the robot's right (the landmarks lie outside the circle).
@@ -175,6 +176,30 @@ TEST(MrclamRefinement, UndoesAbsorbedNeighboursOnSimulatedPairs) {
   EXPECT_EQ(refined.poses.size(), sim.input.scans.size());
 }
 
+TEST(MrclamRefinement, AmbiguitySweepHoldsWhatTheDataDoNotDecide) {
+  // Pairs 0.15 m apart (at 4.5 m, 2 bearing sigmas) and every 30 s a 0.04 rad turn the
+  // odometry did not log, as MRCLAM's robots do (Vicon against the log): around a slip a
+  // relabelling fits about as well as the truth, and the refinement keeps some wrong
+  // labels. The sweep holds the readings a relabelling within the likelihood ratio labels
+  // otherwise, so fewer of the paired readings are wrong.
+  const SimulatedRun sim = simulate(5, 0.15, 0.04);
+  MrclamRefinementOptions plain;
+  plain.flip_sweeps = 1;
+  MrclamRefinementOptions sweep = plain;
+  sweep.ambiguity_ratio = 30.0;
+  const MrclamRefinementResult a = refine_mrclam_associations(sim.input, plain);
+  const MrclamRefinementResult b = refine_mrclam_associations(sim.input, sweep);
+  const LabelFigures fa = score(a.labels, sim.truth), fb = score(b.labels, sim.truth);
+  const auto wrong = [](const LabelFigures& f) { return static_cast<double>(f.wrong) / static_cast<double>(f.paired); };
+  std::printf("pairs 0.15 m apart, slips: wrong %.2f %% (%ld held) -> %.2f %% (%ld held, %ld by the sweep)\n", 100.0 * wrong(fa),
+              fa.held, 100.0 * wrong(fb), fb.held, b.ambiguous_held);
+  EXPECT_EQ(b.held, fb.held);
+  EXPECT_EQ(fb.held, fa.held + b.ambiguous_held);  // the same rounds, then the sweep
+  EXPECT_GT(b.ambiguous_held, 0);
+  EXPECT_GT(wrong(fa), 0.005);  // the set-up: measured 1.19 %, 0.70 % with the sweep
+  EXPECT_LT(wrong(fb), 0.7 * wrong(fa));
+}
+
 TEST(MrclamRefinement, MergesLandmarksThatStandForOne) {
   SimulatedRun sim = simulate(9);
   // A duplicate of landmark 0, 2 cm away, holding some of its readings.
@@ -199,6 +224,9 @@ TEST(MrclamRefinement, RejectsBadInput) {
   bad.labels[10].push_back(0);
   EXPECT_THROW(refine_mrclam_associations(bad), std::invalid_argument);
   MrclamRefinementOptions options;
+  options.ambiguity_ratio = 0.5;  // a ratio is > 1 (or 0, off)
+  EXPECT_THROW(refine_mrclam_associations(sim.input, options), std::invalid_argument);
+  options = {};
   options.abstain_ratio = 1.0;
   EXPECT_THROW(refine_mrclam_associations(sim.input, options), std::invalid_argument);
   options = {};

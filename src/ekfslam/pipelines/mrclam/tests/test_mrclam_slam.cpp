@@ -327,8 +327,9 @@ UnknownRun run_unknown(int robot, const RobotFigures& known, MrclamSlamOptions o
 // The shipped unknown association: a beam of 50 hypotheses (MrclamSlamOptions::
 // hypotheses) scored by the joint likelihood, merged at 0.01, then the association
 // refinement over the whole log (stop 15). Measured on robot 5: the beam (online_*)
-// 3.84 % wrong, JCBB and NN alike; refined 1.85 % wrong with 4.2 % of the readings held,
-// aligned ATE 0.140 m (ratio 0.84 to known), one duplicate. The one-reading scoring of
+// 3.84 % wrong, JCBB and NN alike; refined 1.24 % wrong with 8.5 % of the readings held
+// (1.85 % and 4.2 % before the ambiguity sweep of stop 16 held 183 more), aligned ATE
+// 0.142 m (ratio 0.86 to known), one duplicate. The one-reading scoring of
 // stop 12 got 4.4 % / 4.6 %, the single filter 12.2 % and 22.9 % (below). The ATE bound
 // is the 20 %; the wrong-fraction bounds are the measured figures plus a margin,
 // above the 1 % on this robot (see docs/mrclam_slam.md). The barcode-following
@@ -345,7 +346,7 @@ TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
     options.association = method;
     options.score_barcode_hypothesis = method == MrclamAssociation::kJcbb;
     const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
-    ASSERT_GT(result.associated_readings, 4000);  // of 4224 readings of mapped landmarks (known run)
+    ASSERT_GT(result.associated_readings, 3700);  // of 4224 readings of mapped landmarks (known run); 8.5 % held
     std::printf("robot %d %s, %d hypotheses: %.2f %% wrong of %ld, aligned ATE %.3f m (known %.3f, ratio %.2f), "
                 "%zu landmarks, %ld duplicates, cost best %.1f barcodes %.1f\n",
                 kRobot, to_string(method).c_str(), options.hypotheses, 100.0 * wrong, result.associated_readings,
@@ -358,9 +359,10 @@ TEST(MrclamMultiHypothesis, UnknownAssociationOnRobot5) {
                 100.0 * online_wrong, 100.0 * wrong, 100.0 * held, result.refinement_rounds,
                 result.refinement_flips_kept, result.refinement_flips_tried);
     EXPECT_LE(online_wrong, 0.05);
-    EXPECT_LE(wrong, 0.025);
-    EXPECT_LT(wrong, online_wrong - 0.01);
-    EXPECT_LT(held, 0.08);
+    EXPECT_LE(wrong, 0.016);
+    EXPECT_LT(wrong, online_wrong - 0.02);
+    EXPECT_LT(held, 0.11);
+    EXPECT_GT(result.refinement_ambiguous_held, 0);
     EXPECT_LE(ratio, 1.2);
     EXPECT_GE(static_cast<long>(result.landmarks.size()) - result.duplicate_landmarks, 14);
     EXPECT_LE(result.duplicate_landmarks, 2);
@@ -420,13 +422,16 @@ TEST(MrclamMultiHypothesis, JointLikelihoodAndMergingOnRobot1) {
   EXPECT_LE(shipped_beam.ratio, 1.2);
 }
 
-// The association refinement (stop 15, on by default) on robot 3, JCBB: the beam's
-// 0.85 % wrong becomes 0.54 % with 1.0 % of the readings held, aligned ATE ratio 0.99.
-// The bound is the 1 % (this robot meets it; docs/mrclam_slam.md has all five),
-// held readings must stay few (3 %: the refinement may not buy its figure by
-// abstaining), and the log must mark every held reading and count the rest.
-TEST(MrclamMultiHypothesis, RefinementMeetsTheTargetOnRobot3) {
-  constexpr int kRobot = 3;
+// The association refinement (stop 15, on by default, with the ambiguity sweep of stop
+// 16) on robots 3 and 4, JCBB. Measured: robot 3, the beam's 0.85 % wrong becomes 0.40 %
+// with 2.5 % of the readings held (0.54 % and 1.0 % without the sweep), aligned ATE
+// ratio 1.05; robot 4, 3.14 % becomes 0.93 % with 3.3 % held (2.25 % and 0.2 %), ratio
+// 0.93. The bound is the 1 % (docs/mrclam_slam.md has all five robots), held
+// readings must stay few (5 %: the refinement may not buy its figure by abstaining),
+// and the log must mark every held reading and count the rest.
+TEST(MrclamMultiHypothesis, RefinementMeetsTheTargetOnRobots3And4) {
+  for (const int kRobot : {3, 4}) {
+  SCOPED_TRACE(kRobot);
   const RobotFigures known = evaluate(kRobot, {}, {}, false);
   MrclamSlamOptions options;
   options.association = MrclamAssociation::kJcbb;
@@ -434,12 +439,13 @@ TEST(MrclamMultiHypothesis, RefinementMeetsTheTargetOnRobot3) {
   const double online_wrong = static_cast<double>(result.online_wrong_associations) /
                               static_cast<double>(std::max(result.online_associated_readings, 1L));
   const double held = static_cast<double>(result.withheld_readings) / static_cast<double>(result.readings);
-  std::printf("robot %d jcbb: beam %.2f %% wrong, refined %.2f %% of %ld with %.1f %% held, ratio %.2f, %zu landmarks\n",
-              kRobot, 100.0 * online_wrong, 100.0 * wrong, result.associated_readings, 100.0 * held, ratio,
-              result.landmarks.size());
+  std::printf("robot %d jcbb: beam %.2f %% wrong, refined %.2f %% of %ld with %.1f %% held (%ld by the ambiguity "
+              "sweep), ratio %.2f, %zu landmarks\n",
+              kRobot, 100.0 * online_wrong, 100.0 * wrong, result.associated_readings, 100.0 * held,
+              result.refinement_ambiguous_held, ratio, result.landmarks.size());
   EXPECT_LE(wrong, 0.01);
   EXPECT_LT(wrong, online_wrong);
-  EXPECT_LT(held, 0.03);
+  EXPECT_LT(held, 0.05);
   EXPECT_LE(ratio, 1.2);
   EXPECT_EQ(result.duplicate_landmarks, 0);
   EXPECT_GT(result.refinement_rounds, 1);
@@ -453,6 +459,7 @@ TEST(MrclamMultiHypothesis, RefinementMeetsTheTargetOnRobot3) {
   EXPECT_EQ(associations, result.associated_readings);
   EXPECT_EQ(wrong_records, result.wrong_associations);
   EXPECT_EQ(static_cast<long>(result.association_log.size()), result.readings);
+  }
 }
 
 // Abstention (off by default): a reading that another proposal pairs with another mapped
@@ -506,6 +513,7 @@ TEST(MrclamMultiHypothesis, SmallBeamOnRobot5) {
   // EM only: the flips' thousands of window solves take minutes under the sanitizers;
   // MrclamRefinement.* runs the flip path there on the simulated pairs.
   options.refinement_flip_sweeps = 0;
+  options.refinement_ambiguity_ratio = 0.0;  // a sweep of the same window solves
   const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
   ASSERT_GT(result.associated_readings, 4000);
   const double online_wrong = static_cast<double>(result.online_wrong_associations) /
