@@ -125,6 +125,7 @@ void add_diagnostics(const pipelines::MrclamSlamResult& result, nlohmann::json& 
     refinement["paired_readings_per_round"] = result.refinement_paired;
     refinement["scans"] = result.refinement_scans;
     refinement["ambiguous_held"] = result.refinement_ambiguous_held;
+    refinement["ambiguity_alternatives_tried"] = result.refinement_ambiguity_alternatives_tried;
     refinement["landmarks_merged"] = result.refinement_merged;
     refinement["landmarks_dropped"] = result.refinement_dropped;
     refinement["flips_tried"] = result.refinement_flips_tried;

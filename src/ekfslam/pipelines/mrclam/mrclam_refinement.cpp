@@ -354,7 +354,7 @@ long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
           if (at != cluster.end()) label = image[static_cast<std::size_t>(at - cluster.begin())];
         }
       }
-      ++result.flips_tried;
+      ++(ambiguous != nullptr ? result.ambiguity_alternatives_tried : result.flips_tried);
       window_cost(input, relabelled, map, poses, first, last, cluster, options, window_poses, positions);
       // The window's readings paired again from the re-fitted poses (a held reading may
       // now pair, a neighbour's follow), then the window re-fitted to those labels.

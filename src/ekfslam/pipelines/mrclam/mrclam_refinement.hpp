@@ -119,6 +119,7 @@ struct MrclamRefinementResult {
   long merged = 0, dropped = 0;         ///< landmarks merged into another, dropped
   long flips_tried = 0, flips_kept = 0; ///< chain flipping over tracks
   long ambiguous_held = 0;              ///< readings held by the ambiguity sweep
+  long ambiguity_alternatives_tried = 0;  ///< relabellings it evaluated
   long visit_flips_tried = 0, visit_flips_kept = 0;  ///< and over visits
 };
 

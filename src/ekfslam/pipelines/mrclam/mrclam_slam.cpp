@@ -1299,6 +1299,7 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
   result.refinement_paired = refined.paired_per_round;
   result.refinement_scans = static_cast<long>(input.scans.size());
   result.refinement_ambiguous_held = refined.ambiguous_held;
+  result.refinement_ambiguity_alternatives_tried = refined.ambiguity_alternatives_tried;
   result.refinement_merged = refined.merged;
   result.refinement_dropped = refined.dropped;
   result.refinement_flips_tried = refined.flips_tried;

@@ -268,7 +268,7 @@ struct MrclamSlamResult {
   std::vector<double> refinement_odometry_cost, refinement_reading_cost;
   std::vector<long> refinement_paired;
   long refinement_scans = 0;
-  long refinement_ambiguous_held = 0;
+  long refinement_ambiguous_held = 0, refinement_ambiguity_alternatives_tried = 0;
   long refinement_merged = 0, refinement_dropped = 0;
   long refinement_flips_tried = 0, refinement_flips_kept = 0;
   long refinement_visit_flips_tried = 0, refinement_visit_flips_kept = 0;
