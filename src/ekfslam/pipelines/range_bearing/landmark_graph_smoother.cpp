@@ -57,6 +57,11 @@ double huber_weight(double squared, double k) {
   return k / std::sqrt(squared);
 }
 
+// A cost and its odometry and reading terms (the rest: the priors and the offsets').
+struct CostTerms {
+  double total = 0.0, odometry = 0.0, readings = 0.0;
+};
+
 struct Problem {
   const LandmarkGraph& graph;
   const LandmarkGraphOptions& options;
@@ -111,7 +116,7 @@ struct Problem {
     return map[static_cast<std::size_t>(graph.landmark_priors[k].landmark)] - graph.landmark_priors[k].mean;
   }
 
-  double cost(const std::vector<Eigen::Vector3d>& poses, const std::vector<Eigen::Vector2d>& map,
+  CostTerms cost(const std::vector<Eigen::Vector3d>& poses, const std::vector<Eigen::Vector2d>& map,
               const std::vector<Eigen::Vector2d>& offsets) const {
     double total = (prior_whitening * prior_residual(poses)).squaredNorm();
     for (std::size_t k = 0; k < graph.pose_priors.size(); ++k) {
@@ -120,9 +125,10 @@ struct Problem {
     for (std::size_t k = 0; k < graph.landmark_priors.size(); ++k) {
       total += (landmark_prior_whitening[k] * landmark_prior_residual(map, k)).squaredNorm();
     }
-    total += odometry_cost(poses) + reading_cost(poses, map, offsets);
+    const double odometry = odometry_cost(poses), readings = reading_cost(poses, map, offsets);
+    total += odometry + readings;
     for (std::size_t o = 0; o < offsets.size(); ++o) total += (offset_whitening[o] * offsets[o]).squaredNorm();
-    return total;
+    return {total, odometry, readings};
   }
 
   double odometry_cost(const std::vector<Eigen::Vector3d>& poses) const {
@@ -286,13 +292,14 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
   out.poses = graph.poses;
   out.landmarks = graph.landmarks;
   out.offsets.assign(graph.offsets.size(), Eigen::Vector2d::Zero());
-  const auto finish = [&](double final_cost) {
-    out.final_cost = final_cost;
-    out.odometry_cost = problem.odometry_cost(out.poses);
-    out.reading_cost = problem.reading_cost(out.poses, out.landmarks, out.offsets);
+  const auto finish = [&](const CostTerms& terms) {
+    out.final_cost = terms.total;
+    out.odometry_cost = terms.odometry;
+    out.reading_cost = terms.readings;
     return out;
   };
-  double cost = problem.cost(out.poses, out.landmarks, out.offsets);
+  CostTerms terms = problem.cost(out.poses, out.landmarks, out.offsets);
+  double cost = terms.total;
   out.initial_cost = cost;
   double lambda = 1e-4;
   Eigen::SparseMatrix<double> H;
@@ -327,7 +334,8 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
       for (std::size_t l = 0; l < map.size(); ++l) map[l] += dx.segment<2>(problem.landmark_offset(static_cast<int>(l)));
       std::vector<Eigen::Vector2d> offsets = out.offsets;
       for (std::size_t o = 0; o < offsets.size(); ++o) offsets[o] += dx.segment<2>(problem.error_offset(static_cast<int>(o)));
-      const double next = problem.cost(poses, map, offsets);
+      const CostTerms next_terms = problem.cost(poses, map, offsets);
+      const double next = next_terms.total;
       if (std::isfinite(next) && next <= cost) {
         accepted = true;
         out.poses = std::move(poses);
@@ -335,10 +343,11 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
         out.offsets = std::move(offsets);
         const double decrease = cost - next;
         cost = next;
+        terms = next_terms;
         lambda = std::max(lambda / 3.0, 1e-9);
         out.iterations = iteration + 1;
         if (decrease <= options.relative_tolerance * std::max(cost, 1.0)) {
-          return finish(cost);
+          return finish(terms);
         }
       } else {
         lambda *= 5.0;
@@ -346,7 +355,7 @@ LandmarkGraphSolution smooth_landmark_graph(const LandmarkGraph& graph, const La
     }
     if (!accepted) break;
   }
-  return finish(cost);
+  return finish(terms);
 }
 
 }  // namespace ekfslam::pipelines

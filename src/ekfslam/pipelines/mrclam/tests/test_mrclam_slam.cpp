@@ -431,34 +431,34 @@ TEST(MrclamMultiHypothesis, JointLikelihoodAndMergingOnRobot1) {
 // and the log must mark every held reading and count the rest.
 TEST(MrclamMultiHypothesis, RefinementMeetsTheTargetOnRobots3And4) {
   for (const int kRobot : {3, 4}) {
-  SCOPED_TRACE(kRobot);
-  const RobotFigures known = evaluate(kRobot, {}, {}, false);
-  MrclamSlamOptions options;
-  options.association = MrclamAssociation::kJcbb;
-  const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
-  const double online_wrong = static_cast<double>(result.online_wrong_associations) /
-                              static_cast<double>(std::max(result.online_associated_readings, 1L));
-  const double held = static_cast<double>(result.withheld_readings) / static_cast<double>(result.readings);
-  std::printf("robot %d jcbb: beam %.2f %% wrong, refined %.2f %% of %ld with %.1f %% held (%ld by the ambiguity "
-              "sweep), ratio %.2f, %zu landmarks\n",
-              kRobot, 100.0 * online_wrong, 100.0 * wrong, result.associated_readings, 100.0 * held,
-              result.refinement_ambiguous_held, ratio, result.landmarks.size());
-  EXPECT_LE(wrong, 0.01);
-  EXPECT_LT(wrong, online_wrong);
-  EXPECT_LT(held, 0.05);
-  EXPECT_LE(ratio, 1.2);
-  EXPECT_EQ(result.duplicate_landmarks, 0);
-  EXPECT_GT(result.refinement_rounds, 1);
-  long held_records = 0, associations = 0, wrong_records = 0;
-  for (const MrclamAssociationRecord& record : result.association_log) {
-    held_records += record.withheld ? 1 : 0;
-    associations += record.withheld || record.started_landmark ? 0 : 1;
-    wrong_records += record.wrong ? 1 : 0;
-  }
-  EXPECT_EQ(held_records, result.withheld_readings);
-  EXPECT_EQ(associations, result.associated_readings);
-  EXPECT_EQ(wrong_records, result.wrong_associations);
-  EXPECT_EQ(static_cast<long>(result.association_log.size()), result.readings);
+    SCOPED_TRACE(kRobot);
+    const RobotFigures known = evaluate(kRobot, {}, {}, false);
+    MrclamSlamOptions options;
+    options.association = MrclamAssociation::kJcbb;
+    const auto [result, metrics, wrong, ratio] = run_unknown(kRobot, known, options);
+    const double online_wrong = static_cast<double>(result.online_wrong_associations) /
+                                static_cast<double>(std::max(result.online_associated_readings, 1L));
+    const double held = static_cast<double>(result.withheld_readings) / static_cast<double>(result.readings);
+    std::printf("robot %d jcbb: beam %.2f %% wrong, refined %.2f %% of %ld with %.1f %% held (%ld by the ambiguity "
+                "sweep), ratio %.2f, %zu landmarks\n",
+                kRobot, 100.0 * online_wrong, 100.0 * wrong, result.associated_readings, 100.0 * held,
+                result.refinement_ambiguous_held, ratio, result.landmarks.size());
+    EXPECT_LE(wrong, 0.01);
+    EXPECT_LT(wrong, online_wrong);
+    EXPECT_LT(held, 0.05);
+    EXPECT_LE(ratio, 1.2);
+    EXPECT_EQ(result.duplicate_landmarks, 0);
+    EXPECT_GT(result.refinement_rounds, 1);
+    long held_records = 0, associations = 0, wrong_records = 0;
+    for (const MrclamAssociationRecord& record : result.association_log) {
+      held_records += record.withheld ? 1 : 0;
+      associations += record.withheld || record.started_landmark ? 0 : 1;
+      wrong_records += record.wrong ? 1 : 0;
+    }
+    EXPECT_EQ(held_records, result.withheld_readings);
+    EXPECT_EQ(associations, result.associated_readings);
+    EXPECT_EQ(wrong_records, result.wrong_associations);
+    EXPECT_EQ(static_cast<long>(result.association_log.size()), result.readings);
   }
 }
 
