@@ -48,6 +48,7 @@ struct MrclamOptions {
   double refine_reading_variance_scale = 1.0;
   double refine_odometry_huber = 0.0;
   double refine_ambiguity_ratio = 30.0;
+  int refine_ambiguity_span = 3;
   bool score_barcode_hypothesis = false;
   int fusion_gate_recent = 0;
   double delayed_init_heading_sigma = 0.05;
@@ -98,6 +99,7 @@ void apply_unknown_options(const MrclamOptions& options, pipelines::MrclamSlamOp
   slam.refinement_reading_variance_scale = options.refine_reading_variance_scale;
   slam.refinement_odometry_huber = options.refine_odometry_huber;
   slam.refinement_ambiguity_ratio = options.refine_ambiguity_ratio;
+  slam.refinement_ambiguity_span_segments = options.refine_ambiguity_span;
   slam.score_barcode_hypothesis = options.score_barcode_hypothesis;
   slam.fusion_gate_recent_scans = options.fusion_gate_recent;
   slam.delayed_initialization_heading_sigma = options.delayed_init_heading_sigma;
@@ -488,6 +490,11 @@ void register_mrclam_command(CLI::App& app) {
                   "Association refinement: after the last round, hold every reading that a relabelling of its track "
                   "within this likelihood ratio of the result labels otherwise (0 = off)")
       ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--refine-ambiguity-span", options->refine_ambiguity_span,
+                  "Association refinement, ambiguity sweep: split each track where the landmark's neighbours in the "
+                  "image change and try runs of up to this many segments (0 = whole tracks)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--refine-merge-distance", options->refine_merge_distance,
                   "Association refinement: landmarks closer than this (m) are merged")
       ->capture_default_str();

@@ -30,12 +30,12 @@ void validate(const MrclamRefinementInput& input, const MrclamRefinementOptions&
   if (!(options.abstain_ratio > 1.0) || options.rounds < 1 || !(options.gate_probability > 0.0 && options.gate_probability < 1.0) ||
       options.merge_distance < 0.0 || options.min_readings < 1 || options.flip_sweeps < 0 ||
       !(options.neighbour_distance >= 0.0) || !(options.track_gap >= 0.0) || options.track_images < 1 ||
-      options.window_margin < 0 || !(options.ambiguity_ratio == 0.0 || options.ambiguity_ratio > 1.0) ||
+      options.window_margin < 0 || !(options.ambiguity_ratio == 0.0 || options.ambiguity_ratio > 1.0) || options.ambiguity_span_segments < 0 ||
       !(options.odometry_variance_scale > 0.0) || !(options.reading_variance_scale > 0.0)) {
     throw std::invalid_argument(
         "refine_mrclam_associations: rounds >= 1, abstain ratio > 1, gate probability in (0, 1), merge distance >= 0 "
         "and min readings >= 1 are required, and flip sweeps, neighbour distance, track gap and window margin >= 0, "
-        "track images >= 1, variance scales > 0, ambiguity ratio 0 or > 1");
+        "track images >= 1, variance scales > 0, ambiguity ratio 0 or > 1, ambiguity span segments >= 0");
   }
   if (!input.reading_noise) throw std::invalid_argument("refine_mrclam_associations: no reading noise model");
 }
@@ -207,25 +207,43 @@ void tidy(std::map<LandmarkId, Eigen::Vector2d>& map, MrclamReadingLabels& label
 struct Track {
   LandmarkId landmark = kHeldReading;
   std::size_t first = 0, last = 0;  // scan indices
+  bool continues = false;           // split from the landmark's previous track by a context change only
 };
 
 std::vector<Track> tracks_of(const MrclamRefinementInput& input, const MrclamReadingLabels& labels,
+                             const std::map<LandmarkId, Eigen::Vector2d>& map, bool split_at_context,
                              const MrclamRefinementOptions& options) {
   std::vector<Track> done;
   std::map<LandmarkId, Track> open;
   std::map<LandmarkId, int> images;
+  std::map<LandmarkId, std::vector<LandmarkId>> context_of;
   for (std::size_t s = 0; s < labels.size(); ++s) {
     for (const LandmarkId label : labels[s]) {
       if (label == kHeldReading) continue;
       auto it = open.find(label);
+      std::vector<LandmarkId> context;
+      if (split_at_context && map.contains(label)) {
+        for (const LandmarkId other : labels[s]) {
+          if (other != label && other != kHeldReading && map.contains(other) &&
+              (map.at(other) - map.at(label)).norm() <= options.neighbour_distance) {
+            context.push_back(other);
+          }
+        }
+        std::sort(context.begin(), context.end());
+      }
+      const bool context_changed = split_at_context && it != open.end() && context != context_of[label];
+      context_of[label] = context;
+      bool continues = false;
       if (it != open.end() && (input.scans[s].time - input.scans[it->second.last].time > options.track_gap ||
-                               images[label] >= options.track_images)) {
+                               images[label] >= options.track_images || context_changed)) {
+        continues = input.scans[s].time - input.scans[it->second.last].time <= options.track_gap &&
+                    images[label] < options.track_images;
         done.push_back(it->second);
         open.erase(it);
         it = open.end();
       }
       if (it == open.end()) {
-        open[label] = {label, s, s};
+        open[label] = {label, s, s, continues};
         images[label] = 1;
       } else {
         it->second.last = s;
@@ -327,7 +345,25 @@ long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
   long kept = 0;
   std::vector<Eigen::Vector3d> window_poses, best_poses;
   std::map<LandmarkId, Eigen::Vector2d> positions, best_positions;
-  for (const Track& track : tracks_of(input, labels, options)) {
+  // The ambiguity sweep's tracks: segments where the image's neighbours of the landmark
+  // stay the same (a chain shifted along a cluster starts or ends where they change,
+  // often inside a track), and runs of up to ambiguity_span_segments of them.
+  const bool split = ambiguous != nullptr && options.ambiguity_span_segments > 0;
+  std::vector<Track> segments = tracks_of(input, labels, map, split, options);
+  std::vector<Track> spans = segments;
+  if (split) {
+    std::stable_sort(segments.begin(), segments.end(),
+                     [](const Track& x, const Track& y) { return x.landmark != y.landmark ? x.landmark < y.landmark : x.first < y.first; });
+    for (std::size_t i = 0; i < segments.size(); ++i) {
+      Track span = segments[i];
+      for (std::size_t j = i + 1; j < segments.size() && j < i + static_cast<std::size_t>(options.ambiguity_span_segments); ++j) {
+        if (segments[j].landmark != span.landmark || !segments[j].continues) break;
+        span.last = segments[j].last;
+        spans.push_back(span);
+      }
+    }
+  }
+  for (const Track& track : spans) {
     const auto a = map.find(track.landmark);
     if (a == map.end()) continue;
     // The track's landmark and its neighbours; every relabelling of them among
@@ -346,7 +382,21 @@ long flip_sweep(const MrclamRefinementInput& input, MrclamReadingLabels& labels,
     double best = current;
     MrclamReadingLabels best_labels;
     std::vector<LandmarkId> image = cluster;
+    // Permutations that agree on the cluster labels the track's images hold relabel
+    // alike (a track of one landmark alone: 2 of a three-landmark cluster's 5): tried once.
+    std::vector<bool> present(cluster.size(), false);
+    for (std::size_t s = track.first; s <= track.last; ++s) {
+      for (const LandmarkId label : labels[s]) {
+        const auto at = std::find(cluster.begin(), cluster.end(), label);
+        if (at != cluster.end()) present[static_cast<std::size_t>(at - cluster.begin())] = true;
+      }
+    }
+    std::vector<std::vector<LandmarkId>> tried;
     while (std::next_permutation(image.begin(), image.end())) {
+      std::vector<LandmarkId> key;
+      for (std::size_t i = 0; i < cluster.size(); ++i) key.push_back(present[i] ? image[i] : kHeldReading);
+      if (std::find(tried.begin(), tried.end(), key) != tried.end()) continue;
+      tried.push_back(std::move(key));
       MrclamReadingLabels relabelled = labels;
       for (std::size_t s = track.first; s <= track.last; ++s) {
         for (auto& label : relabelled[s]) {

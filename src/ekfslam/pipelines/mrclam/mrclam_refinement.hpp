@@ -97,6 +97,11 @@ struct MrclamRefinementOptions {
   /// (0: off). Dellaert et al. sample such alternatives (MCMC) for the posterior of each
   /// label; the window costs compare the main ones directly.
   double ambiguity_ratio = 0.0;
+  /// The ambiguity sweep's tracks (0: whole tracks, as chain flipping's): split where the
+  /// set of the landmark's neighbours seen in the same image changes, and every run of up
+  /// to this many consecutive segments tried. A chain shifted one landmark along a cluster
+  /// starts and ends where a neighbour comes into view or leaves it, often inside a track.
+  int ambiguity_span_segments = 0;
   /// Huber threshold on the odometry factors' whitened residuals (sigmas; <= 0: off).
   double odometry_huber_threshold = 0.0;
   double offset_gap = 2.0;

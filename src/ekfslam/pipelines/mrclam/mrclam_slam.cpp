@@ -1279,6 +1279,7 @@ MrclamSlamResult run_mrclam_slam(const MrclamDataset& dataset, int robot, const 
   refinement.reading_variance_scale = options.refinement_reading_variance_scale;
   refinement.odometry_huber_threshold = options.refinement_odometry_huber;
   refinement.ambiguity_ratio = options.refinement_ambiguity_ratio;
+  refinement.ambiguity_span_segments = options.refinement_ambiguity_span_segments;
   const MrclamRefinementResult refined = refine_mrclam_associations(input, refinement);
 
   MrclamSlamOptions final_options = options;

@@ -166,6 +166,9 @@ struct MrclamSlamOptions {
   /// Refinement: hold readings an alternative labelling within this likelihood ratio
   /// labels otherwise (MrclamRefinementOptions::ambiguity_ratio; 0 = off).
   double refinement_ambiguity_ratio = 30.0;
+  /// Refinement: the ambiguity sweep over runs of up to this many segments of a track
+  /// split where the landmark's neighbours in view change (0: whole tracks, stop 16).
+  int refinement_ambiguity_span_segments = 3;
   /// Refinement: Huber threshold on the odometry factors (MrclamRefinementOptions).
   double refinement_odometry_huber = 0.0;
   /// Diagnostic: also run the hypothesis that follows the barcodes, scored alike

@@ -198,6 +198,18 @@ TEST(MrclamRefinement, AmbiguitySweepHoldsWhatTheDataDoNotDecide) {
   EXPECT_GT(b.ambiguous_held, 0);
   EXPECT_GT(wrong(fa), 0.005);  // the set-up: measured 1.19 %, 0.70 % with the sweep
   EXPECT_LT(wrong(fb), 0.7 * wrong(fa));
+  MrclamRefinementOptions spans = sweep;
+  spans.ambiguity_span_segments = 3;
+  const MrclamRefinementResult c = refine_mrclam_associations(sim.input, spans);
+  const LabelFigures fc = score(c.labels, sim.truth);
+  std::printf("  over segments split where the neighbours in view change: %.2f %% (%ld of %ld held, %ld by the sweep, "
+              "%ld alternatives against %ld)\n",
+              100.0 * wrong(fc), fc.held, fc.held + fc.paired, c.ambiguous_held, c.ambiguity_alternatives_tried, b.ambiguity_alternatives_tried);
+  EXPECT_EQ(fc.held, fa.held + c.ambiguous_held);
+  // Measured: 0.00 % wrong with 74 of 1454 readings held (0.70 % with 34 over whole
+  // tracks). Bounds: half the whole-track figure, and holds still few (10 %).
+  EXPECT_LE(wrong(fc), 0.5 * wrong(fb));
+  EXPECT_LT(static_cast<double>(fc.held) / static_cast<double>(fc.held + fc.paired), 0.10);
 }
 
 TEST(MrclamRefinement, MergesLandmarksThatStandForOne) {
@@ -225,6 +237,9 @@ TEST(MrclamRefinement, RejectsBadInput) {
   EXPECT_THROW(refine_mrclam_associations(bad), std::invalid_argument);
   MrclamRefinementOptions options;
   options.ambiguity_ratio = 0.5;  // a ratio is > 1 (or 0, off)
+  EXPECT_THROW(refine_mrclam_associations(sim.input, options), std::invalid_argument);
+  options = {};
+  options.ambiguity_span_segments = -1;
   EXPECT_THROW(refine_mrclam_associations(sim.input, options), std::invalid_argument);
   options = {};
   options.abstain_ratio = 1.0;
