@@ -84,7 +84,9 @@ if(EKFSLAM_BUILD_TESTS)
   set(EKFSLAM_SHARED_FIXTURE_TESTS
     "pipelines_mrclam|MrclamShippedRun|MrclamSlam.*:MrclamCalibration.FittedModelIsPhysical"
     "pipelines_mrclam|MrclamLeaveOneOut|MrclamCalibration.LeaveOneOut*|heavy"
-    "pipelines_mrclam|MrclamMultiHypothesis|MrclamMultiHypothesis.UnknownAssociationOnRobot5:MrclamMultiHypothesis.JointLikelihood*:MrclamMultiHypothesis.Refinement*:MrclamMultiHypothesis.Abstention*|heavy"
+    "pipelines_mrclam|MrclamMultiHypothesis|MrclamMultiHypothesis.JointLikelihood*:MrclamMultiHypothesis.Refinement*:MrclamMultiHypothesis.Abstention*|heavy"
+    # Robot 5's two refined runs take as long as the rest of the group: apart, ctest -j2 runs them beside it.
+    "pipelines_mrclam|MrclamMultiHypothesisRobot5|MrclamMultiHypothesis.UnknownAssociationOnRobot5|heavy"
     "pipelines_mrclam|MrclamMultiHypothesisSubset|MrclamMultiHypothesis.SmallBeamOnRobot5|sanitizer_subset"
     "pipelines_swing|SwingSampleRun|SwingSampleRun.*"
     "pipelines_range_bearing|Sim2dUnknownSparseWorld|Sim2dUnknown.SparseNoisy*:Sim2dUnknown.SequentialUpdates*|heavy"
