@@ -234,10 +234,10 @@ std::vector<Track> tracks_of(const MrclamRefinementInput& input, const MrclamRea
       const bool context_changed = split_at_context && it != open.end() && context != context_of[label];
       context_of[label] = context;
       bool continues = false;
-      if (it != open.end() && (input.scans[s].time - input.scans[it->second.last].time > options.track_gap ||
-                               images[label] >= options.track_images || context_changed)) {
-        continues = input.scans[s].time - input.scans[it->second.last].time <= options.track_gap &&
-                    images[label] < options.track_images;
+      const bool gap = it != open.end() && input.scans[s].time - input.scans[it->second.last].time > options.track_gap;
+      const bool full = it != open.end() && images[label] >= options.track_images;
+      if (it != open.end() && (gap || full || context_changed)) {
+        continues = !gap && !full;  // split by the context alone
         done.push_back(it->second);
         open.erase(it);
         it = open.end();
